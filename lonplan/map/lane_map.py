@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import networkx as nx
 import numpy as np
+import numpy.typing as npt
 import shapely
 
 from lonplan.errors import MapError, MapWarning
@@ -173,6 +174,10 @@ class LaneMap:
             (lane.lane_id, succ) for lane in self.lanes.values() for succ in lane.successors
         )
         self.lane_polygons = np.array([lane.polygon() for lane in self.lanes.values()])
+        self.center_lines = np.array(
+            [shapely.linestrings(lane.stations_xy_m) for lane in self.lanes.values()]
+        )
+        self._index = {lid: i for i, lid in enumerate(self.lane_ids)}
         self.tree = shapely.STRtree(self.lane_polygons)
 
     def __len__(self) -> int:
@@ -188,10 +193,18 @@ class LaneMap:
         except KeyError:
             raise MapError(f"map {self.map_id!r}: no lane {lane_id!r}") from None
 
-    def lanes_near(self, xy_m: FloatArray, radius_m: float) -> list[str]:
-        """Ids of the lanes whose polygon lies within ``radius_m`` of the point (2,)."""
-        hits = self.tree.query(shapely.Point(xy_m[0], xy_m[1]), predicate="dwithin", distance=radius_m)
-        return [self.lane_ids[i] for i in np.sort(hits)]
+    def index_of(self, lane_id: str) -> int:
+        """Position of a lane in ``lane_ids`` (and in ``lane_polygons``, ``center_lines``)."""
+        try:
+            return self._index[lane_id]
+        except KeyError:
+            raise MapError(f"map {self.map_id!r}: no lane {lane_id!r}") from None
+
+    def lanes_near(self, xy_m: FloatArray, radius_m: float) -> npt.NDArray[np.int64]:
+        """Indices (sorted) of the lanes whose polygon lies within ``radius_m`` of a point (2,)."""
+        point = shapely.Point(float(xy_m[0]), float(xy_m[1]))
+        hits = self.tree.query(point, predicate="dwithin", distance=radius_m)
+        return np.sort(np.asarray(hits, dtype=np.int64))
 
     def distance_to_lanes(self, xy_m: FloatArray) -> FloatArray:
         """Distance (N,) from each point (N,2) to the nearest lane polygon (0 inside one)."""
