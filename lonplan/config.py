@@ -40,7 +40,9 @@ class PathConfig:
     vertices_per_cell_side: int = 5
 
     def __post_init__(self) -> None:
-        _require(self.search_radius_m > 0, f"search_radius_m must be > 0, got {self.search_radius_m}")
+        _require(
+            self.search_radius_m > 0, f"search_radius_m must be > 0, got {self.search_radius_m}"
+        )
         _require(self.num_cells >= 1, f"num_cells must be >= 1, got {self.num_cells}")
         _require(self.cell_length_m > 0, f"cell_length_m must be > 0, got {self.cell_length_m}")
         _require(

@@ -29,7 +29,9 @@ def swept_footprint(track: Track, t_start: int, t_end: int) -> npt.NDArray[np.ob
     steps = np.flatnonzero(track.valid[t_start : t_end + 1]) + t_start
     if len(steps) == 0:
         return np.empty(0, dtype=object)
-    corners = box_corners(track.xy_m[steps], track.heading_rad[steps], track.length_m, track.width_m)
+    corners = box_corners(
+        track.xy_m[steps], track.heading_rad[steps], track.length_m, track.width_m
+    )
     if len(steps) == 1:
         return np.array([shapely.Polygon(corners[0])], dtype=object)
     pairs = np.concatenate([corners[:-1], corners[1:]], axis=1)  # (N-1, 8, 2)

@@ -94,7 +94,9 @@ class LanePath:
             if got != want:
                 raise ValueError(f"LanePath.{name} must have shape {want}, got {got}")
         if self.cell_vertices_m.ndim != 3 or self.cell_vertices_m.shape[0] != k:
-            raise ValueError(f"LanePath.cell_vertices_m must be (K,V,2), got {self.cell_vertices_m.shape}")
+            raise ValueError(
+                f"LanePath.cell_vertices_m must be (K,V,2), got {self.cell_vertices_m.shape}"
+            )
 
     @property
     def num_cells(self) -> int:
@@ -144,7 +146,9 @@ def candidate_paths(
         )
     if not track.kind.lane_kinds:
         return []
-    starts = _start_lanes(scene.map, track.xy_m[t], float(track.heading_rad[t]), track.kind.lane_kinds, config)
+    starts = _start_lanes(
+        scene.map, track.xy_m[t], float(track.heading_rad[t]), track.kind.lane_kinds, config
+    )
     if not starts:
         warnings.warn(
             f"scene {scene.scene_id!r}: actor {actor_id!r} at t_index {t} has no "
@@ -177,8 +181,12 @@ def _start_lanes(
     s = shapely.line_locate_point(lines, shapely.Point(float(xy_m[0]), float(xy_m[1])))
     lengths = shapely.length(lines)
     # Lane direction at the projection, from a short chord around it.
-    ahead = shapely.get_coordinates(shapely.line_interpolate_point(lines, np.minimum(s + 0.5, lengths)))
-    behind = shapely.get_coordinates(shapely.line_interpolate_point(lines, np.maximum(s - 0.5, 0.0)))
+    ahead = shapely.get_coordinates(
+        shapely.line_interpolate_point(lines, np.minimum(s + 0.5, lengths))
+    )
+    behind = shapely.get_coordinates(
+        shapely.line_interpolate_point(lines, np.maximum(s - 0.5, 0.0))
+    )
     d = ahead - behind
     lane_heading = np.arctan2(d[:, 1], d[:, 0])
     aligned = np.abs(wrap_angle(lane_heading - heading_rad)) <= config.max_heading_diff_rad
@@ -199,14 +207,18 @@ def _start_lanes(
     return [st for i, st in starts.items() if i not in drop]
 
 
-def _roll_out(lane_map: LaneMap, starts: list[_Start], config: PathConfig) -> list[tuple[_Start, tuple[int, ...]]]:
+def _roll_out(
+    lane_map: LaneMap, starts: list[_Start], config: PathConfig
+) -> list[tuple[_Start, tuple[int, ...]]]:
     """Depth-first rollout along successors until the path is long enough or dead-ends."""
     total = config.path_length_m
     lengths = shapely.length(lane_map.center_lines)
     out: list[tuple[_Start, tuple[int, ...]]] = []
     seen: set[tuple[int, ...]] = set()
     for start in starts:
-        stack: list[tuple[tuple[int, ...], float]] = [((start.lane,), lengths[start.lane] - start.s_m)]
+        stack: list[tuple[tuple[int, ...], float]] = [
+            ((start.lane,), lengths[start.lane] - start.s_m)
+        ]
         while stack and len(out) < config.max_paths:
             seq, covered = stack.pop()
             succ = lane_map.lanes[lane_map.lane_ids[seq[-1]]].successors
@@ -230,7 +242,9 @@ def _build_paths(
     key_of: dict[tuple[int, tuple[int, ...]], int] = {}
     paths = []
     for start, seq in sequences:
-        s, center, left, right, lane_index = _concatenate(lane_map, start, seq, config.path_length_m)
+        s, center, left, right, lane_index = _concatenate(
+            lane_map, start, seq, config.path_length_m
+        )
         length = float(s[-1])
         # Cell edges: n stations per cell side, clamped to the path's end.
         frac = np.linspace(0.0, 1.0, n)
@@ -246,7 +260,9 @@ def _build_paths(
         if bad.any():
             polygons[bad] = shapely.make_valid(polygons[bad])
         # Cell identity = start + lane sequence up to the lane holding the cell's end.
-        end_station = np.searchsorted(s, np.minimum((np.arange(k_cells) + 1) * config.cell_length_m, length))
+        end_station = np.searchsorted(
+            s, np.minimum((np.arange(k_cells) + 1) * config.cell_length_m, length)
+        )
         end_lane = lane_index[np.minimum(end_station, len(s) - 1)]
         keys = np.empty(k_cells, dtype=np.int64)
         for k in range(k_cells):
@@ -279,10 +295,18 @@ def _concatenate(
 
     Returns arc length (S,), centerline, left and right boundary (S,2 each), lane index (S,).
     """
-    centers, lefts, rights, owners = [], [], [], []
+    centers: list[FloatArray] = []
+    lefts: list[FloatArray] = []
+    rights: list[FloatArray] = []
+    owners: list[IntArray] = []
     for pos, lane_i in enumerate(seq):
         lane = lane_map.lanes[lane_map.lane_ids[lane_i]]
-        ls, lc, ll, lr = lane.stations_s_m, lane.stations_xy_m, lane.stations_left_m, lane.stations_right_m
+        ls, lc, ll, lr = (
+            lane.stations_s_m,
+            lane.stations_xy_m,
+            lane.stations_left_m,
+            lane.stations_right_m,
+        )
         if pos == 0:
             # Begin exactly at the projection, then the stations after it.
             after = ls > start.s_m + 1e-6
@@ -317,4 +341,3 @@ def _concatenate(
     else:
         center, left, right = center[:keep], left[:keep], right[:keep]
     return s, center, left, right, lane_index[: len(s)]
-

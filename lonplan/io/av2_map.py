@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 
 from lonplan.errors import DataFormatError, MapError
+from lonplan.geometry import arc_length, drop_repeated_points, interpolate
 from lonplan.io.atomic import write_text_atomic
 from lonplan.map.lane_map import Lane, LaneKind, LaneMap
 
@@ -48,16 +49,20 @@ def read_av2_map(path: str | os.PathLike[str], strict: bool = False) -> LaneMap:
             raise MapError(f"{where}: expected an object")
         try:
             lane_type = str(seg.get("lane_type", "VEHICLE")).upper()
+            left = _points(seg.get("left_lane_boundary"), f"{where}.left_lane_boundary")
+            right = _points(seg.get("right_lane_boundary"), f"{where}.right_lane_boundary")
+            # Sensor-dataset maps have no centerline: it is the boundaries' midline (as av2-api).
+            centerline = (
+                _points(seg["centerline"], f"{where}.centerline")
+                if "centerline" in seg
+                else _midline(left, right, where)
+            )
             lanes.append(
                 Lane(
                     lane_id=str(seg.get("id", key)),
-                    centerline_m=_points(seg.get("centerline"), f"{where}.centerline"),
-                    left_boundary_m=_points(
-                        seg.get("left_lane_boundary"), f"{where}.left_lane_boundary"
-                    ),
-                    right_boundary_m=_points(
-                        seg.get("right_lane_boundary"), f"{where}.right_lane_boundary"
-                    ),
+                    centerline_m=centerline,
+                    left_boundary_m=left,
+                    right_boundary_m=right,
                     successors=tuple(str(x) for x in seg.get("successors") or ()),
                     predecessors=tuple(str(x) for x in seg.get("predecessors") or ()),
                     left_neighbor=_opt_id(seg.get("left_neighbor_id")),
@@ -69,7 +74,9 @@ def read_av2_map(path: str | os.PathLike[str], strict: bool = False) -> LaneMap:
             )
         except MapError as exc:
             message = str(exc)
-            raise MapError(message if message.startswith(str(path)) else f"{where}: {message}") from None
+            raise MapError(
+                message if message.startswith(str(path)) else f"{where}: {message}"
+            ) from None
     drivable = [
         _polygon(area.get("area_boundary"), f"{path}: drivable_areas[{key}]")
         for key, area in (data.get("drivable_areas") or {}).items()
@@ -88,6 +95,24 @@ def read_av2_map(path: str | os.PathLike[str], strict: bool = False) -> LaneMap:
         )
     except MapError as exc:
         raise MapError(f"{path}: {exc}") from None
+
+
+def _midline(left_m: np.ndarray, right_m: np.ndarray, where: str) -> np.ndarray:
+    """Midline (N,2) of two boundaries (Ll,2), (Lr,2), resampled at equal arc-length fractions.
+
+    N = max(Ll, Lr, 1 point per metre of the longer boundary); used where a lane segment has
+    no ``centerline`` (the AV2 sensor-dataset maps).
+    """
+    left_m, right_m = drop_repeated_points(left_m), drop_repeated_points(right_m)
+    if len(left_m) < 2 or len(right_m) < 2:
+        raise MapError(f"{where}: a lane boundary has fewer than two distinct points")
+    s_left, s_right = arc_length(left_m), arc_length(right_m)
+    num = max(len(left_m), len(right_m), int(np.ceil(max(s_left[-1], s_right[-1]))) + 1)
+    frac = np.linspace(0.0, 1.0, num)
+    return 0.5 * (
+        interpolate(s_left, left_m, frac * s_left[-1])
+        + interpolate(s_right, right_m, frac * s_right[-1])
+    )
 
 
 def _opt_id(value: Any) -> str | None:

@@ -137,7 +137,7 @@ def _scene_from_table(table: pa.Table, scene_id: str, lane_map: LaneMap, source:
     return Scene(
         scene_id=scene_id,
         map=lane_map,
-        timestamps_s=np.arange(num_steps) * step_s,
+        timestamps_s=np.arange(num_steps, dtype=np.float64) * step_s,
         tracks=tracks,
         sdv_id=SDV_TRACK_ID if SDV_TRACK_ID in tracks else None,
         source=source,

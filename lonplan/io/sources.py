@@ -81,7 +81,9 @@ def find_sources(path: str | os.PathLike[str]) -> list[Source]:
         )
     if (path / DATASET_MANIFEST).is_file():
         scenes_dir = path / "scenes"
-        folders = sorted(p for p in scenes_dir.iterdir() if p.is_dir()) if scenes_dir.is_dir() else []
+        folders = (
+            sorted(p for p in scenes_dir.iterdir() if p.is_dir()) if scenes_dir.is_dir() else []
+        )
         return [Source(Layout.LONPLAN_DATASET, p) for p in folders if scenario_files(p)]
     if scenario_files(path):
         return [Source(Layout.AV2_MOTION, path)]

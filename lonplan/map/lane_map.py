@@ -227,20 +227,18 @@ def _drop_dangling(by_id: dict[str, Lane], map_id: str, strict: bool) -> dict[st
     dangling: list[str] = []
     clean: dict[str, Lane] = {}
     for lid, lane in by_id.items():
-        refs = {
-            "successors": tuple(x for x in lane.successors if x in by_id),
-            "predecessors": tuple(x for x in lane.predecessors if x in by_id),
-        }
-        neighbors = {
-            "left_neighbor": lane.left_neighbor if lane.left_neighbor in by_id else None,
-            "right_neighbor": lane.right_neighbor if lane.right_neighbor in by_id else None,
-        }
         missing = [x for x in (*lane.successors, *lane.predecessors) if x not in by_id] + [
             x for x in (lane.left_neighbor, lane.right_neighbor) if x is not None and x not in by_id
         ]
         if missing:
             dangling.append(f"{lid} -> {', '.join(missing)}")
-            lane = dataclasses.replace(lane, **refs, **neighbors)
+            lane = dataclasses.replace(
+                lane,
+                successors=tuple(x for x in lane.successors if x in by_id),
+                predecessors=tuple(x for x in lane.predecessors if x in by_id),
+                left_neighbor=lane.left_neighbor if lane.left_neighbor in by_id else None,
+                right_neighbor=lane.right_neighbor if lane.right_neighbor in by_id else None,
+            )
         clean[lid] = lane
     if dangling:
         shown = "; ".join(dangling[:10]) + (" ..." if len(dangling) > 10 else "")

@@ -1,0 +1,7 @@
+"""``python -m lonplan``."""
+
+import sys
+
+from lonplan.cli import main
+
+sys.exit(main())
