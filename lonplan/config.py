@@ -65,3 +65,189 @@ PATHS_PAPER = PathConfig()
 
 HORIZONS_S: tuple[float, ...] = (3.0, 6.0, 9.0)
 """Prediction horizons of the paper (one model predicts all three)."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """LaneOccupancyNet architecture (paper III-D-2, DESIGN section 6).
+
+    Attributes:
+        name: preset name, stored in checkpoints.
+        raster: raster preset the model reads (``"paper"`` or ``"lite"``).
+        width_mult: MobileNetV2 channel multiplier of the backbone.
+        backbone: inverted-residual stages (expansion, channels, repeats, stride) that give
+            the scene features the 1D features are fused into.
+        head: stages of the second convolutional block, after the fusion.
+        reduce_channels: 1x1 convolution before flattening (0 = none); keeps the first FC
+            layer of the ``PAPER`` preset at a trainable size.
+        global_pool: average-pool the second block's output instead of flattening it.
+        fc: hidden sizes of the fully connected block (paper: 2048, 1024).
+        dropout: dropout before each hidden FC layer.
+        num_cells: K, cells per path; the model outputs ``len(horizons_s) * K`` logits.
+        horizons_s: horizons predicted by one trunk (3, 6 and 9 s).
+    """
+
+    name: str
+    raster: str
+    width_mult: float
+    backbone: tuple[tuple[int, int, int, int], ...]
+    head: tuple[tuple[int, int, int, int], ...]
+    reduce_channels: int
+    global_pool: bool
+    fc: tuple[int, ...]
+    dropout: float = 0.1
+    num_cells: int = 40
+    horizons_s: tuple[float, ...] = HORIZONS_S
+
+    def __post_init__(self) -> None:
+        _require(
+            self.raster in ("paper", "lite"),
+            f"raster must be 'paper' or 'lite', got {self.raster!r}",
+        )
+        _require(self.width_mult > 0, f"width_mult must be > 0, got {self.width_mult}")
+        _require(len(self.backbone) > 0, "backbone needs at least one stage")
+        _require(
+            all(len(s) == 4 and min(s) >= 1 for s in (*self.backbone, *self.head)),
+            "every stage is (expansion, channels, repeats, stride), each >= 1",
+        )
+        _require(0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}")
+        _require(self.num_cells >= 1, f"num_cells must be >= 1, got {self.num_cells}")
+        _require(len(self.horizons_s) >= 1 and min(self.horizons_s) > 0, "horizons_s must be > 0")
+
+
+# MobileNetV2 (Sandler et al. 2018) stages up to stride 16, then the rest after the fusion.
+MODEL_PAPER = ModelConfig(
+    name="paper",
+    raster="paper",
+    width_mult=1.0,
+    backbone=((1, 16, 1, 1), (6, 24, 2, 2), (6, 32, 3, 2), (6, 64, 4, 2), (6, 96, 3, 1)),
+    head=((6, 160, 3, 2), (6, 320, 1, 1)),
+    reduce_channels=64,
+    global_pool=False,
+    fc=(2048, 1024),
+)
+MODEL_LITE = ModelConfig(
+    name="lite",
+    raster="lite",
+    width_mult=0.5,
+    backbone=((1, 16, 1, 1), (6, 24, 2, 2), (6, 32, 2, 2), (6, 64, 2, 2)),
+    head=((6, 96, 2, 2), (6, 160, 1, 1)),
+    reduce_channels=0,
+    global_pool=True,
+    fc=(256, 128),
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimization schedule (paper IV: Adam, 1e-4 decayed by 0.9 every 11,000 steps, 50k steps).
+
+    Attributes:
+        learning_rate: Adam's initial step size.
+        decay_rate / decay_steps: the step size is multiplied by ``decay_rate`` every
+            ``decay_steps`` steps (staircase, as in the paper).
+        steps: default number of optimization steps.
+        batch_size: samples (actor-frame x path) per step and process.
+        weight_decay: L2 penalty (Adam's ``weight_decay``).
+        stopped_weight: loss weight of samples whose actor is stopped (<= 0.5 m/s).
+        val_every / checkpoint_every / log_every: in steps.
+        grad_clip: maximum gradient norm.
+    """
+
+    learning_rate: float
+    decay_rate: float
+    decay_steps: int
+    steps: int
+    batch_size: int
+    weight_decay: float = 0.0
+    stopped_weight: float = 0.2
+    val_every: int = 500
+    checkpoint_every: int = 500
+    log_every: int = 50
+    grad_clip: float = 5.0
+
+    def __post_init__(self) -> None:
+        _require(self.learning_rate > 0, f"learning_rate must be > 0, got {self.learning_rate}")
+        _require(0 < self.decay_rate <= 1, f"decay_rate must be in (0, 1], got {self.decay_rate}")
+        _require(self.decay_steps >= 1 and self.steps >= 1, "decay_steps and steps must be >= 1")
+        _require(self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}")
+        _require(0 <= self.stopped_weight <= 1, "stopped_weight must be in [0, 1]")
+        _require(
+            min(self.val_every, self.checkpoint_every, self.log_every) >= 1,
+            "intervals must be >= 1",
+        )
+
+
+TRAIN_PAPER = TrainConfig(
+    learning_rate=1e-4, decay_rate=0.9, decay_steps=11_000, steps=50_000, batch_size=64
+)
+# Same staircase shape, compressed to what a CPU trains in well under an hour.
+TRAIN_LITE = TrainConfig(
+    learning_rate=1e-3, decay_rate=0.9, decay_steps=1_000, steps=8_000, batch_size=64
+)
+
+
+@dataclass(frozen=True)
+class RasterConfig:
+    """Bird's-eye-view scene rasters in the actor's frame (paper III-D-1a, DESIGN section 6).
+
+    The raster is square: the actor faces up (towards row 0), ``ahead_m`` of road lie above
+    its center and ``behind_m`` below, ``side_m`` on either side; so
+    ``size_px * resolution_m == ahead_m + behind_m == 2 * side_m``.
+
+    Attributes:
+        resolution_m: metres per pixel (paper: 0.2).
+        size_px: height and width of the raster in pixels, H = W (paper: 300).
+        behind_m: extent behind the actor's center (paper: 10 m).
+        ahead_m: extent ahead of the actor's center (paper: 50 m).
+        side_m: extent to each side of the actor's center (paper: 30 m).
+        history_s: other actors' boxes are drawn at every step of the last ``history_s``
+            seconds, older ones dimmer (0 draws the current step only).
+    """
+
+    resolution_m: float = 0.2
+    size_px: int = 300
+    behind_m: float = 10.0
+    ahead_m: float = 50.0
+    side_m: float = 30.0
+    history_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.resolution_m) and self.resolution_m > 0,
+            f"resolution_m must be > 0, got {self.resolution_m}",
+        )
+        _require(self.size_px >= 8, f"size_px must be >= 8, got {self.size_px}")
+        _require(self.behind_m >= 0, f"behind_m must be >= 0, got {self.behind_m}")
+        _require(self.ahead_m > 0, f"ahead_m must be > 0, got {self.ahead_m}")
+        _require(self.side_m > 0, f"side_m must be > 0, got {self.side_m}")
+        extent_m = self.size_px * self.resolution_m
+        tol_m = 1e-6 * max(1.0, extent_m)
+        _require(
+            abs(self.ahead_m + self.behind_m - extent_m) <= tol_m,
+            f"ahead_m + behind_m ({self.ahead_m} + {self.behind_m}) must equal "
+            f"size_px * resolution_m ({self.size_px} * {self.resolution_m} = {extent_m})",
+        )
+        _require(
+            abs(2.0 * self.side_m - extent_m) <= tol_m,
+            f"2 * side_m ({2.0 * self.side_m}) must equal size_px * resolution_m ({extent_m})",
+        )
+        _require(
+            math.isfinite(self.history_s) and self.history_s >= 0,
+            f"history_s must be >= 0, got {self.history_s}",
+        )
+
+    @property
+    def shape_px(self) -> tuple[int, int]:
+        """(H, W) of the raster."""
+        return self.size_px, self.size_px
+
+
+RASTER_PAPER = RasterConfig()
+"""The paper's rasters: 0.2 m/px, 300 x 300 px, 10 m behind, 50 m ahead, 30 m each side."""
+
+RASTER_LITE = RasterConfig(resolution_m=0.5, size_px=120)
+"""The same 60 m x 60 m extent at 0.5 m/px (120 x 120 px), for CPU training (LITE models)."""
+
+RASTER_PRESETS: dict[str, RasterConfig] = {"paper": RASTER_PAPER, "lite": RASTER_LITE}
+"""Raster presets by name (``ModelConfig.raster`` names one of these)."""

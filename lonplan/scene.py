@@ -152,6 +152,7 @@ class Scene:
     sdv_id: str | None = None
     source: str = ""
     _ids: tuple[str, ...] = field(init=False, repr=False)
+    _dt_s: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         ts = np.asarray(self.timestamps_s, dtype=np.float64)
@@ -171,6 +172,7 @@ class Scene:
             raise SceneError(f"{where}: SDV id {self.sdv_id!r} is not a track")
         object.__setattr__(self, "timestamps_s", ts)
         object.__setattr__(self, "_ids", tuple(self.tracks))
+        object.__setattr__(self, "_dt_s", float(np.median(np.diff(ts))) if len(ts) > 1 else 0.0)
 
     @property
     def num_steps(self) -> int:
@@ -180,7 +182,7 @@ class Scene:
     @property
     def dt_s(self) -> float:
         """Median time step."""
-        return float(np.median(np.diff(self.timestamps_s))) if self.num_steps > 1 else 0.0
+        return self._dt_s
 
     @property
     def duration_s(self) -> float:
