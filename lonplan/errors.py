@@ -37,3 +37,7 @@ class MapWarning(UserWarning):
 
 class SceneWarning(UserWarning):
     """A scene was usable after a repair, or an actor could not be served (no lane near it)."""
+
+
+class SimulationError(LonplanError):
+    """A simulator (SUMO) is missing or one of its runs failed; the message has its stderr."""
