@@ -272,7 +272,7 @@ def _scene(
     if (counts > 1).any():
         dup = int(uniq[np.argmax(counts > 1)])
         raise DataFormatError(
-            f"{annotations_path}: track {track_ids[dup // num_t]!r} has several cuboids at "
+            f"{annotations_path}: track {str(track_ids[dup // num_t])!r} has several cuboids at "
             f"timestamp {int(ts_ns[dup % num_t])} ns"
         )
 
