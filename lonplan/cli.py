@@ -1,6 +1,7 @@
 """The ``lonplan`` command line (also ``python -m lonplan``).
 
-Subcommands: ``demo``, ``data generate``, ``data info``, ``data coverage``, ``plot scene``.
+Subcommands: ``demo``, ``data generate|info|coverage|samples``, ``train``,
+``plot scene|raster``.
 Each long command shows a progress bar and ends with a summary table; ``--json`` prints
 machine-readable results instead where offered.
 """
@@ -79,6 +80,51 @@ def _cmd_plot_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data_samples(args: argparse.Namespace) -> int:
+    from lonplan.training.samples import SampleConfig, build_samples, load_manifest
+
+    config = SampleConfig(raster=args.preset, max_frames_per_step=args.max_frames_per_step)
+    out = build_samples(Path(args.source), Path(args.out), config, workers=args.workers)
+    shards = load_manifest(out)["shards"]
+    for split in ("train", "val"):
+        rows = [s for s in shards if s["split"] == split]
+        print(
+            f"{split:>5}: {len(rows)} scenes, {sum(s['frames'] for s in rows)} actor-frames, "
+            f"{sum(s['samples'] for s in rows)} samples"
+        )
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from lonplan.training.trainer import train
+
+    result = train(
+        Path(args.data),
+        Path(args.out),
+        preset=args.preset,
+        steps=args.steps,
+        resume=args.resume,
+        workers=args.workers,
+        seed=args.seed,
+    )
+    print(
+        f"trained {result.steps} steps in {result.elapsed_s:.0f} s "
+        f"({result.samples_per_s:.0f} samples/s); validation loss {result.final_val_loss:.4f}; "
+        f"model: {result.run_dir / 'model.pt'}"
+    )
+    return 0
+
+
+def _cmd_plot_raster(args: argparse.Namespace) -> int:
+    from lonplan.raster import plot_raster_to_file
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        plot_raster_to_file(Path(args.source), args.actor, args.t, Path(args.out), preset=args.preset)
+    print(args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="lonplan", description=__doc__.splitlines()[0])
@@ -116,6 +162,24 @@ def build_parser() -> argparse.ArgumentParser:
     cov.add_argument("--json", action="store_true")
     cov.set_defaults(func=_cmd_data_coverage)
 
+    samples = data.add_parser("samples", help="training samples (rasters, features, labels) in shards")
+    samples.add_argument("source")
+    samples.add_argument("--out", required=True)
+    samples.add_argument("--preset", choices=["lite", "paper"], default="lite")
+    samples.add_argument("--max-frames-per-step", type=int, default=16)
+    samples.add_argument("--workers", type=int, default=1)
+    samples.set_defaults(func=_cmd_data_samples)
+
+    tr = sub.add_parser("train", help="train LaneOccupancyNet (resumable; torchrun for DDP)")
+    tr.add_argument("--data", required=True, help="folder made by `lonplan data samples`")
+    tr.add_argument("--out", required=True, help="run folder")
+    tr.add_argument("--preset", choices=["lite", "paper"], default="lite")
+    tr.add_argument("--steps", type=int, default=None)
+    tr.add_argument("--resume", action="store_true")
+    tr.add_argument("--workers", type=int, default=0, help="DataLoader workers")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.set_defaults(func=_cmd_train)
+
     plot = sub.add_parser("plot", help="figures").add_subparsers(dest="plot_command", required=True)
     scene = plot.add_parser("scene", help="map, actors, candidate paths and labelled cells")
     scene.add_argument("source")
@@ -124,6 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument("--horizon-s", type=float, default=6.0)
     scene.add_argument("--out", required=True)
     scene.set_defaults(func=_cmd_plot_scene)
+    raster = plot.add_parser("raster", help="the model's BEV raster of an actor and its paths")
+    raster.add_argument("source")
+    raster.add_argument("--actor", default=None)
+    raster.add_argument("--t", type=float, default=0.0)
+    raster.add_argument("--preset", choices=["lite", "paper"], default="lite")
+    raster.add_argument("--out", required=True)
+    raster.set_defaults(func=_cmd_plot_raster)
     return parser
 
 

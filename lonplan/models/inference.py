@@ -1,0 +1,248 @@
+"""Inference with LaneOccupancyNet: ``load_model``, ``predict``, ``predict_all``.
+
+``predict`` returns a :class:`PathOccupancy`: the actor's candidate paths and, for each cell,
+the probability that the actor occupies it at some time within the horizon. Shared cells
+(the same ``cell_key`` on several paths) get one value, the mean over the paths that contain
+them (the paper's post-processing, section IV-B). Inference runs under
+``torch.inference_mode`` in eval mode, so it is deterministic.
+
+Shapes: P paths, K cells, R horizons, A actors.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import warnings
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from lonplan.config import PATHS_PAPER, RASTER_PRESETS, ModelConfig, PathConfig, RasterConfig
+from lonplan.errors import CheckpointError, ConfigError, SceneWarning
+from lonplan.features import FeatureNormalizer, actor_features, path_features
+from lonplan.geometry import FloatArray
+from lonplan.models.checkpoint import config_from_dict, load_state, normalizer_from, read_checkpoint
+from lonplan.models.lon import LaneOccupancyNet
+from lonplan.paths import LanePath, candidate_paths
+from lonplan.raster import StaticMapRaster, composite_path, path_mask, render_scene
+from lonplan.scene import ActorKind, Scene
+
+SHIPPED_MODEL = "lon_lite.pt"
+SERVED_KINDS = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLIST})
+
+
+@dataclass(frozen=True, eq=False)
+class PathOccupancy:
+    """An actor's predicted occupancy along its candidate paths at one horizon.
+
+    Attributes:
+        actor_id / t_index: the actor-frame.
+        horizon_s: the horizon of ``p``.
+        paths: (P,) candidate paths.
+        p: (P, K) occupancy probability of each cell within the horizon, shared cells
+            averaged over their paths; 0 for invalid cells.
+        p_by_horizon: (P, R, K) the same for every horizon the model predicts.
+        horizons_s: (R,) those horizons.
+        cell_keys: (P, K) cell identities (shared between paths).
+        cell_valid: (P, K) False past dead ends.
+    """
+
+    actor_id: str
+    t_index: int
+    horizon_s: float
+    paths: tuple[LanePath, ...]
+    p: FloatArray = field(repr=False)
+    p_by_horizon: FloatArray = field(repr=False)
+    horizons_s: tuple[float, ...]
+    cell_keys: npt.NDArray[np.int64] = field(repr=False)
+    cell_valid: npt.NDArray[np.bool_] = field(repr=False)
+
+    def __post_init__(self) -> None:
+        shape = (len(self.paths), self.p.shape[1] if self.p.ndim == 2 else -1)
+        for name in ("p", "cell_keys", "cell_valid"):
+            got = getattr(self, name).shape
+            if got != shape:
+                raise ValueError(f"PathOccupancy.{name} must have shape {shape}, got {got}")
+        if not np.isfinite(self.p).all() or (self.p < 0).any() or (self.p > 1).any():
+            raise ValueError("PathOccupancy.p must be finite probabilities in [0, 1]")
+
+    def unique_cells(self) -> dict[int, float]:
+        """cell_key -> probability, over the valid cells."""
+        keys = self.cell_keys[self.cell_valid]
+        return dict(zip(keys.tolist(), self.p[self.cell_valid].tolist(), strict=True))
+
+
+@dataclass(frozen=True, eq=False)
+class LoadedModel:
+    """A LaneOccupancyNet ready for inference, with what it was trained with."""
+
+    net: LaneOccupancyNet
+    config: ModelConfig
+    normalizer: FeatureNormalizer
+    raster: RasterConfig
+    card: dict[str, Any]
+    source: str
+
+    @property
+    def horizons_s(self) -> tuple[float, ...]:
+        """Horizons the model predicts."""
+        return self.config.horizons_s
+
+
+def shipped_model_path() -> Path:
+    """The LITE checkpoint bundled with the package."""
+    return Path(str(resources.files("lonplan") / "data" / "models" / SHIPPED_MODEL))
+
+
+def load_model(path: str | os.PathLike[str] | None = None) -> LoadedModel:
+    """Load a LON checkpoint (``None``: the shipped LITE model); :class:`CheckpointError` if bad."""
+    if path is None:
+        return _shipped()
+    return _load(Path(path))
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped() -> LoadedModel:
+    return _load(shipped_model_path())
+
+
+def _load(path: Path) -> LoadedModel:
+    payload = read_checkpoint(path, "lon")
+    config = config_from_dict(payload["model_config"])
+    net = LaneOccupancyNet(config)
+    load_state(path, net, payload["state_dict"])
+    net.eval()
+    if config.raster not in RASTER_PRESETS:
+        raise CheckpointError(f"{path}: unknown raster preset {config.raster!r}")
+    extra = payload.get("extra", {})
+    return LoadedModel(
+        net=net,
+        config=config,
+        normalizer=normalizer_from(payload, path),
+        raster=RASTER_PRESETS[config.raster],
+        card=dict(extra.get("card", {})),
+        source=str(path),
+    )
+
+
+def _horizon_index(model: LoadedModel, horizon_s: float) -> int:
+    for i, h in enumerate(model.horizons_s):
+        if abs(h - horizon_s) < 1e-6:
+            return i
+    raise ConfigError(f"horizon_s {horizon_s} is not one the model predicts {model.horizons_s}")
+
+
+def predict_all(
+    scene: Scene,
+    t_index: int,
+    model: LoadedModel | None = None,
+    horizon_s: float = 9.0,
+    actor_ids: list[str] | None = None,
+    config: PathConfig = PATHS_PAPER,
+    batch_size: int = 256,
+) -> dict[str, PathOccupancy]:
+    """Predict every served actor (vehicles, buses, motorcyclists valid at ``t_index``) at once.
+
+    Actors with no candidate path are left out (they are served by the UKF downstream).
+    ``actor_ids`` restricts the set (each must be valid at ``t_index``).
+    """
+    model = model or load_model()
+    r = _horizon_index(model, horizon_s)
+    t = scene.check_t_index(t_index)
+    if actor_ids is None:
+        actor_ids = [
+            tid for tid, tr in scene.tracks.items() if tr.kind in SERVED_KINDS and tr.valid[t]
+        ]
+    static = StaticMapRaster(scene.map, model.raster)
+    images, feats, owners, all_paths = [], [], [], {}
+    for actor_id in actor_ids:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SceneWarning)
+            paths = candidate_paths(scene, actor_id, t, config)
+        if not paths:
+            continue
+        all_paths[actor_id] = paths
+        base = render_scene(scene, actor_id, t, model.raster, static=static)
+        a = model.normalizer.actor(actor_features(scene, actor_id, t))
+        pf = model.normalizer.path(path_features(scene, actor_id, t, paths))
+        for i, path in enumerate(paths):
+            images.append(composite_path(base, path_mask(path, scene, actor_id, t, model.raster)))
+            feats.append(np.concatenate([a, pf[i]]))
+            owners.append(actor_id)
+    if not images:
+        return {}
+    probs = []
+    with torch.inference_mode():
+        for lo in range(0, len(images), batch_size):
+            x = torch.from_numpy(np.stack(images[lo : lo + batch_size])).permute(0, 3, 1, 2).float().div_(255.0)
+            f = torch.from_numpy(np.stack(feats[lo : lo + batch_size]))
+            logits = model.net(x.contiguous(memory_format=torch.channels_last), f)
+            probs.append(torch.sigmoid(logits).double().numpy())
+    p_all = np.concatenate(probs)  # (sum P, R, K)
+    out: dict[str, PathOccupancy] = {}
+    row = 0
+    for actor_id, paths in all_paths.items():
+        p = p_all[row : row + len(paths)]
+        row += len(paths)
+        out[actor_id] = _occupancy(actor_id, t, horizon_s, paths, p, model.horizons_s, r)
+    return out
+
+
+def predict(
+    scene: Scene,
+    actor_id: str,
+    t_index: int,
+    model: LoadedModel | None = None,
+    horizon_s: float = 9.0,
+    config: PathConfig = PATHS_PAPER,
+) -> PathOccupancy:
+    """Predict one actor's occupancy along its candidate paths (none: an empty prediction)."""
+    t = scene.check_t_index(t_index)
+    scene.track(actor_id)
+    result = predict_all(scene, t, model, horizon_s, actor_ids=[actor_id], config=config)
+    if actor_id in result:
+        return result[actor_id]
+    model = model or load_model()
+    empty = np.zeros((0, config.num_cells))
+    return PathOccupancy(
+        actor_id, t, horizon_s, (), empty, np.zeros((0, len(model.horizons_s), config.num_cells)),
+        model.horizons_s, empty.astype(np.int64), empty.astype(bool),
+    )
+
+
+def _occupancy(
+    actor_id: str,
+    t: int,
+    horizon_s: float,
+    paths: list[LanePath],
+    p: FloatArray,
+    horizons_s: tuple[float, ...],
+    r: int,
+) -> PathOccupancy:
+    keys = np.stack([path.cell_keys for path in paths])
+    valid = np.stack([path.cell_valid for path in paths])
+    shared = np.zeros_like(p)
+    # Mean over the paths that contain each cell, per horizon (shared cells get one value).
+    uniq, inverse = np.unique(keys, return_inverse=True)
+    inverse = inverse.reshape(keys.shape)
+    for h in range(p.shape[1]):
+        sums = np.bincount(inverse[valid], weights=p[:, h][valid], minlength=len(uniq))
+        counts = np.bincount(inverse[valid], minlength=len(uniq))
+        shared[:, h] = np.where(valid, sums[inverse] / np.maximum(counts[inverse], 1), 0.0)
+    return PathOccupancy(
+        actor_id=actor_id,
+        t_index=t,
+        horizon_s=horizon_s,
+        paths=tuple(paths),
+        p=shared[:, r],
+        p_by_horizon=shared,
+        horizons_s=horizons_s,
+        cell_keys=keys,
+        cell_valid=valid,
+    )

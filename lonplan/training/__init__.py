@@ -1,0 +1,1 @@
+"""Training data (samples in shards), their loader, and the trainer of LaneOccupancyNet."""
