@@ -63,7 +63,9 @@ def save_checkpoint(
         "kind": kind,
         "model_config": config_to_dict(config),
         "state_dict": state,
-        "normalizer": {k: torch.from_numpy(np.asarray(v)) for k, v in normalizer.to_arrays().items()},
+        "normalizer": {
+            k: torch.from_numpy(np.asarray(v)) for k, v in normalizer.to_arrays().items()
+        },
         "actor_features": list(ACTOR_FEATURES),
         "path_features": list(PATH_FEATURES),
         "extra": extra or {},
@@ -84,7 +86,9 @@ def read_checkpoint(path: str | os.PathLike[str], kind: str) -> dict[str, Any]:
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
         raise CheckpointError(f"{path}: corrupt or truncated checkpoint ({exc})") from None
     except pickle.UnpicklingError as exc:  # a foreign object: weights_only refuses it
-        raise CheckpointError(f"{path}: not a lonplan checkpoint ({type(exc).__name__}: {exc})") from None
+        raise CheckpointError(
+            f"{path}: not a lonplan checkpoint ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(payload, dict) or "format_version" not in payload:
         raise CheckpointError(f"{path}: not a lonplan checkpoint (no format_version)")
     if payload["format_version"] != FORMAT_VERSION:
@@ -93,9 +97,9 @@ def read_checkpoint(path: str | os.PathLike[str], kind: str) -> dict[str, Any]:
         )
     if payload.get("kind") != kind:
         raise CheckpointError(f"{path}: a {payload.get('kind')!r} checkpoint, expected {kind!r}")
-    if payload.get("actor_features") != list(ACTOR_FEATURES) or payload.get("path_features") != list(
-        PATH_FEATURES
-    ):
+    if payload.get("actor_features") != list(ACTOR_FEATURES) or payload.get(
+        "path_features"
+    ) != list(PATH_FEATURES):
         raise CheckpointError(
             f"{path}: trained with other features than this lonplan computes; retrain the model"
         )
@@ -114,6 +118,8 @@ def load_state(path: str | os.PathLike[str], model: torch.nn.Module, state: dict
 def normalizer_from(payload: dict[str, Any], path: str | os.PathLike[str]) -> FeatureNormalizer:
     """The feature normalizer stored in a checkpoint."""
     try:
-        return FeatureNormalizer.from_arrays({k: v.numpy() for k, v in payload["normalizer"].items()})
+        return FeatureNormalizer.from_arrays(
+            {k: v.numpy() for k, v in payload["normalizer"].items()}
+        )
     except (KeyError, AttributeError, ConfigError) as exc:
         raise CheckpointError(f"{path}: bad normalization statistics ({exc})") from None

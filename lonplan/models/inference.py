@@ -180,7 +180,12 @@ def predict_all(
     probs = []
     with torch.inference_mode():
         for lo in range(0, len(images), batch_size):
-            x = torch.from_numpy(np.stack(images[lo : lo + batch_size])).permute(0, 3, 1, 2).float().div_(255.0)
+            x = (
+                torch.from_numpy(np.stack(images[lo : lo + batch_size]))
+                .permute(0, 3, 1, 2)
+                .float()
+                .div_(255.0)
+            )
             f = torch.from_numpy(np.stack(feats[lo : lo + batch_size]))
             logits = model.net(x.contiguous(memory_format=torch.channels_last), f)
             probs.append(torch.sigmoid(logits).double().numpy())
@@ -211,8 +216,15 @@ def predict(
     model = model or load_model()
     empty = np.zeros((0, config.num_cells))
     return PathOccupancy(
-        actor_id, t, horizon_s, (), empty, np.zeros((0, len(model.horizons_s), config.num_cells)),
-        model.horizons_s, empty.astype(np.int64), empty.astype(bool),
+        actor_id,
+        t,
+        horizon_s,
+        (),
+        empty,
+        np.zeros((0, len(model.horizons_s), config.num_cells)),
+        model.horizons_s,
+        empty.astype(np.int64),
+        empty.astype(bool),
     )
 
 

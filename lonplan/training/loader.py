@@ -65,7 +65,9 @@ class ShardSamples(torch.utils.data.Dataset):
             self._cache.popitem(last=False)
         return data
 
-    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def __getitem__(
+        self, index: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         shard = int(np.searchsorted(self.offsets, index, side="right") - 1)
         row = int(index - self.offsets[shard])
         data = self._shard(shard)
@@ -74,7 +76,10 @@ class ShardSamples(torch.utils.data.Dataset):
         mask = unpack_mask(data["masks"][row], raster.shape[:2])
         image = composite_path(raster, mask)
         features = np.concatenate(
-            [self.normalizer.actor(data["actor_features"][frame]), self.normalizer.path(data["path_features"][row])]
+            [
+                self.normalizer.actor(data["actor_features"][frame]),
+                self.normalizer.path(data["path_features"][row]),
+            ]
         )
         moving = data["frame_speed_mps"][frame] > self.moving_speed_mps
         weight = 1.0 if moving else self.stopped_weight

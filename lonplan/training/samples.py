@@ -35,7 +35,14 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from lonplan.config import HORIZONS_S, PATHS_PAPER, RASTER_LITE, RASTER_PAPER, PathConfig, RasterConfig
+from lonplan.config import (
+    HORIZONS_S,
+    PATHS_PAPER,
+    RASTER_LITE,
+    RASTER_PAPER,
+    PathConfig,
+    RasterConfig,
+)
 from lonplan.errors import ConfigError, DataFormatError, SceneWarning
 from lonplan.features import ACTOR_FEATURES, PATH_FEATURES, actor_features, path_features
 from lonplan.io import Source, find_sources
@@ -97,9 +104,16 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
     rcfg = config.raster_config
     static = StaticMapRaster(scene.map, rcfg)
     stride = max(1, round(1.0 / (config.rate_hz * scene.dt_s))) if scene.dt_s > 0 else 1
-    rng = np.random.default_rng(int.from_bytes(hashlib.sha256(scene.scene_id.encode()).digest()[:8], "little"))
-    frames: dict[str, list[Any]] = {k: [] for k in ("rasters", "actor_features", "frame_actor", "frame_t_index", "frame_speed_mps")}
-    samples: dict[str, list[Any]] = {k: [] for k in ("sample_frame", "masks", "path_features", "labels")}
+    rng = np.random.default_rng(
+        int.from_bytes(hashlib.sha256(scene.scene_id.encode()).digest()[:8], "little")
+    )
+    frames: dict[str, list[Any]] = {
+        k: []
+        for k in ("rasters", "actor_features", "frame_actor", "frame_t_index", "frame_speed_mps")
+    }
+    samples: dict[str, list[Any]] = {
+        k: [] for k in ("sample_frame", "masks", "path_features", "labels")
+    }
     candidates = [tr for tr in scene.tracks.values() if tr.kind in TRAINABLE_KINDS]
     for t in range(0, scene.num_steps, stride):
         here = [tr for tr in candidates if tr.valid[t]]
@@ -113,7 +127,8 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
             if not paths:
                 continue
             labels = np.stack(
-                [occupancy_labels(scene, track.track_id, t, paths, h) for h in config.horizons_s], axis=1
+                [occupancy_labels(scene, track.track_id, t, paths, h) for h in config.horizons_s],
+                axis=1,
             )  # (P, R, K)
             informative = (labels >= 0).any(axis=(1, 2))
             if not informative.any():
@@ -126,7 +141,9 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
             frames["frame_t_index"].append(t)
             frames["frame_speed_mps"].append(track.speed_mps[t])
             samples["sample_frame"] += [frame] * len(keep)
-            samples["masks"] += [pack_mask(path_mask(p, scene, track.track_id, t, rcfg)) for p in keep]
+            samples["masks"] += [
+                pack_mask(path_mask(p, scene, track.track_id, t, rcfg)) for p in keep
+            ]
             samples["path_features"].append(path_features(scene, track.track_id, t, keep))
             samples["labels"].append(labels[informative])
     h, w = rcfg.size_px, rcfg.size_px
@@ -134,7 +151,9 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
     r = len(config.horizons_s)
     return {
         "rasters": np.asarray(frames["rasters"], np.uint8).reshape(-1, h, w, 3),
-        "actor_features": np.asarray(frames["actor_features"], np.float32).reshape(-1, len(ACTOR_FEATURES)),
+        "actor_features": np.asarray(frames["actor_features"], np.float32).reshape(
+            -1, len(ACTOR_FEATURES)
+        ),
         "frame_actor": np.asarray(frames["frame_actor"], dtype=str),
         "frame_t_index": np.asarray(frames["frame_t_index"], np.int64),
         "frame_speed_mps": np.asarray(frames["frame_speed_mps"], np.float32),
@@ -178,7 +197,7 @@ def _build_one(args: tuple[Source, Path, SampleConfig]) -> tuple[str, int, int]:
     if not path.exists():
         write_shard(path, scene_samples(scene, config))
     with np.load(path, allow_pickle=False) as data:
-        return scene.scene_id, int(len(data["frame_actor"])), int(len(data["sample_frame"]))
+        return scene.scene_id, len(data["frame_actor"]), len(data["sample_frame"])
 
 
 def build_samples(
@@ -242,7 +261,9 @@ def load_manifest(data_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """The manifest of a sample dataset; :class:`DataFormatError` if there is none."""
     path = Path(data_dir) / SAMPLES_MANIFEST
     if not path.is_file():
-        raise DataFormatError(f"{data_dir}: no {SAMPLES_MANIFEST}; build it with `lonplan data samples`")
+        raise DataFormatError(
+            f"{data_dir}: no {SAMPLES_MANIFEST}; build it with `lonplan data samples`"
+        )
     try:
         return dict(json.loads(path.read_text()))
     except json.JSONDecodeError as exc:

@@ -32,7 +32,14 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from lonplan.config import MODEL_LITE, MODEL_PAPER, TRAIN_LITE, TRAIN_PAPER, ModelConfig, TrainConfig
+from lonplan.config import (
+    MODEL_LITE,
+    MODEL_PAPER,
+    TRAIN_LITE,
+    TRAIN_PAPER,
+    ModelConfig,
+    TrainConfig,
+)
 from lonplan.errors import CheckpointError, ConfigError
 from lonplan.features import FeatureNormalizer
 from lonplan.io.atomic import atomic_path, write_text_atomic
@@ -45,7 +52,15 @@ PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
     "lite": (MODEL_LITE, TRAIN_LITE),
     "paper": (MODEL_PAPER, TRAIN_PAPER),
 }
-LOG_FIELDS = ("step", "lr", "train_loss", "val_loss", "val_loss_by_horizon", "samples_per_s", "elapsed_s")
+LOG_FIELDS = (
+    "step",
+    "lr",
+    "train_loss",
+    "val_loss",
+    "val_loss_by_horizon",
+    "samples_per_s",
+    "elapsed_s",
+)
 VAL_MAX_SAMPLES = 4096
 
 
@@ -105,7 +120,9 @@ def _lr_at(step: int, cfg: TrainConfig) -> float:
     return cfg.learning_rate * cfg.decay_rate ** (step // cfg.decay_steps)
 
 
-def _validate(model: torch.nn.Module, loader: torch.utils.data.DataLoader, device: torch.device) -> tuple[float, list[float]]:
+def _validate(
+    model: torch.nn.Module, loader: torch.utils.data.DataLoader, device: torch.device
+) -> tuple[float, list[float]]:
     model.eval()
     total = torch.zeros(3, dtype=torch.float64)
     loss_sum = None
@@ -206,7 +223,9 @@ def train(
     payload: dict[str, Any] | None = None
     if resume and latest.exists():
         payload = read_checkpoint(latest, "lon")
-        normalizer = FeatureNormalizer.from_arrays({k: v.numpy() for k, v in payload["normalizer"].items()})
+        normalizer = FeatureNormalizer.from_arrays(
+            {k: v.numpy() for k, v in payload["normalizer"].items()}
+        )
         start_step = int(payload["extra"]["step"])
     else:
         if run.exists() and latest.exists() and not resume:
@@ -214,7 +233,9 @@ def train(
         normalizer = fit_normalizer(data_dir)
 
     model = LaneOccupancyNet(model_cfg).to(world.device, memory_format=torch.channels_last)
-    optimizer = torch.optim.Adam(model.parameters(), lr=_lr_at(start_step, cfg), weight_decay=cfg.weight_decay)
+    optimizer = torch.optim.Adam(
+        model.parameters(), lr=_lr_at(start_step, cfg), weight_decay=cfg.weight_decay
+    )
     if payload is not None:
         load_state(latest, model, payload["state_dict"])
         try:
@@ -232,38 +253,70 @@ def train(
     moving = float(manifest["config"]["moving_speed_mps"])
     train_set = ShardSamples(shard_paths(data_dir, "train"), normalizer, cfg.stopped_weight, moving)
     val_shards = shard_paths(data_dir, "val")
-    val_set = ShardSamples(val_shards, normalizer, cfg.stopped_weight, moving) if val_shards else None
+    val_set = (
+        ShardSamples(val_shards, normalizer, cfg.stopped_weight, moving) if val_shards else None
+    )
     remaining = max(0, cfg.steps - start_step)
     sampler = StepBatches(
-        train_set.counts, cfg.batch_size, seed=seed, start_step=start_step,
-        rank=world.rank, world_size=world.world_size, num_steps=remaining,
+        train_set.counts,
+        cfg.batch_size,
+        seed=seed,
+        start_step=start_step,
+        rank=world.rank,
+        world_size=world.world_size,
+        num_steps=remaining,
     )
+    # Own generators: a DataLoader iterator otherwise draws from the global RNG (dropout's),
+    # and a resumed run would then diverge from an uninterrupted one.
     loader = torch.utils.data.DataLoader(
-        train_set, batch_sampler=sampler, num_workers=workers, persistent_workers=workers > 0,
+        train_set,
+        batch_sampler=sampler,
+        num_workers=workers,
+        persistent_workers=workers > 0,
         pin_memory=world.device.type == "cuda",
+        generator=torch.Generator().manual_seed(seed),
     )
     val_loader = None
     if val_set is not None and world.main:
         n_val = min(len(val_set), VAL_MAX_SAMPLES)
         val_loader = torch.utils.data.DataLoader(
-            torch.utils.data.Subset(val_set, np.linspace(0, len(val_set) - 1, n_val).astype(int).tolist()),
-            batch_size=128, num_workers=0,
+            torch.utils.data.Subset(
+                val_set, np.linspace(0, len(val_set) - 1, n_val).astype(int).tolist()
+            ),
+            batch_size=128,
+            num_workers=0,
+            generator=torch.Generator().manual_seed(seed),
         )
 
     run.mkdir(parents=True, exist_ok=True)
     if world.main and not log_path.exists():
         write_text_atomic(log_path, ",".join(LOG_FIELDS) + "\n")
-        write_text_atomic(run / "config.json", json.dumps(
-            {"preset": preset, "model": asdict(model_cfg), "train": asdict(cfg), "data": str(data_dir), "seed": seed},
-            indent=2,
-        ))
+        write_text_atomic(
+            run / "config.json",
+            json.dumps(
+                {
+                    "preset": preset,
+                    "model": asdict(model_cfg),
+                    "train": asdict(cfg),
+                    "data": str(data_dir),
+                    "seed": seed,
+                },
+                indent=2,
+            ),
+        )
     elapsed_before = float(payload["extra"].get("elapsed_s", 0.0)) if payload else 0.0
     t_start = time.perf_counter()
     t_window = t_start
     running, window = 0.0, 0
     step = start_step
     val_loss = float("nan")
-    bar = tqdm(total=cfg.steps, initial=start_step, desc="train", unit="step", disable=not (progress and world.main))
+    bar = tqdm(
+        total=cfg.steps,
+        initial=start_step,
+        desc="train",
+        unit="step",
+        disable=not (progress and world.main),
+    )
 
     def save(step_now: int) -> None:
         extra = {
@@ -279,7 +332,9 @@ def train(
         lr = _lr_at(step, cfg)
         for group in optimizer.param_groups:
             group["lr"] = lr
-        logits = ddp_model(raster.to(world.device, memory_format=torch.channels_last), feats.to(world.device))
+        logits = ddp_model(
+            raster.to(world.device, memory_format=torch.channels_last), feats.to(world.device)
+        )
         loss = masked_bce(logits, labels.to(world.device), weight.to(world.device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -6,7 +6,12 @@ from lonplan import CheckpointError
 from lonplan.config import MODEL_LITE
 from lonplan.features import ACTOR_FEATURES, PATH_FEATURES, FeatureNormalizer
 from lonplan.models import LaneOccupancyNet, masked_bce
-from lonplan.models.checkpoint import config_from_dict, config_to_dict, read_checkpoint, save_checkpoint
+from lonplan.models.checkpoint import (
+    config_from_dict,
+    config_to_dict,
+    read_checkpoint,
+    save_checkpoint,
+)
 from lonplan.models.inference import load_model
 
 F = len(ACTOR_FEATURES) + len(PATH_FEATURES)
@@ -61,7 +66,9 @@ def test_masked_bce_gradient_is_zero_on_unknown_cells():
 
 def test_checkpoint_round_trip(tmp_path):
     net = LaneOccupancyNet(MODEL_LITE)
-    path = save_checkpoint(tmp_path / "m.pt", "lon", net, MODEL_LITE, _normalizer(), {"card": {"steps": 3}})
+    path = save_checkpoint(
+        tmp_path / "m.pt", "lon", net, MODEL_LITE, _normalizer(), {"card": {"steps": 3}}
+    )
     model = load_model(path)
     assert model.config == MODEL_LITE and model.card == {"steps": 3}
     for a, b in zip(net.state_dict().values(), model.net.state_dict().values(), strict=True):
@@ -70,7 +77,9 @@ def test_checkpoint_round_trip(tmp_path):
 
 
 def _corrupt(tmp_path, kind):
-    good = save_checkpoint(tmp_path / "good.pt", "lon", LaneOccupancyNet(MODEL_LITE), MODEL_LITE, _normalizer())
+    good = save_checkpoint(
+        tmp_path / "good.pt", "lon", LaneOccupancyNet(MODEL_LITE), MODEL_LITE, _normalizer()
+    )
     bad = tmp_path / "bad.pt"
     if kind == "truncated":
         bad.write_bytes(good.read_bytes()[:1000])
