@@ -93,7 +93,8 @@ def read_checkpoint(path: str | os.PathLike[str], kind: str) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a lonplan checkpoint (no format_version)")
     if payload["format_version"] != FORMAT_VERSION:
         raise CheckpointError(
-            f"{path}: checkpoint format {payload['format_version']}, this lonplan reads {FORMAT_VERSION}"
+            f"{path}: checkpoint format {payload['format_version']}, "
+            f"this lonplan reads {FORMAT_VERSION}"
         )
     if payload.get("kind") != kind:
         raise CheckpointError(f"{path}: a {payload.get('kind')!r} checkpoint, expected {kind!r}")

@@ -133,7 +133,7 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
             informative = (labels >= 0).any(axis=(1, 2))
             if not informative.any():
                 continue
-            keep = [p for p, ok in zip(paths, informative, strict=True) if ok]
+            keep = [paths[i] for i in np.flatnonzero(informative)]
             frame = len(frames["frame_actor"])
             frames["rasters"].append(render_scene(scene, track.track_id, t, rcfg, static=static))
             frames["actor_features"].append(actor_features(scene, track.track_id, t))
@@ -176,7 +176,7 @@ def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write one shard atomically (compressed npz)."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
+            np.savez_compressed(f, allow_pickle=False, **arrays)
 
 
 def read_shard(path: Path) -> dict[str, np.ndarray]:

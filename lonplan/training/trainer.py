@@ -1,5 +1,7 @@
-"""Training of LaneOccupancyNet: Adam with the paper's staircase schedule, validation, logs,
-atomic checkpoints, exact resume, and DistributedDataParallel under ``torchrun``.
+"""Training of LaneOccupancyNet, resumable and distributed.
+
+Adam with the paper's staircase schedule, validation, logs, atomic checkpoints, exact
+resume, and DistributedDataParallel under ``torchrun``.
 
 ``lonplan train --data DIR --preset lite|paper --steps N --out RUN_DIR [--resume]`` writes:
 
@@ -232,7 +234,8 @@ def train(
             raise ConfigError(f"{run}: already holds a run; pass --resume or use a new folder")
         normalizer = fit_normalizer(data_dir)
 
-    model = LaneOccupancyNet(model_cfg).to(world.device, memory_format=torch.channels_last)
+    model = LaneOccupancyNet(model_cfg).to(world.device)
+    model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     optimizer = torch.optim.Adam(
         model.parameters(), lr=_lr_at(start_step, cfg), weight_decay=cfg.weight_decay
     )
@@ -258,7 +261,7 @@ def train(
     )
     remaining = max(0, cfg.steps - start_step)
     sampler = StepBatches(
-        train_set.counts,
+        train_set.counts.tolist(),
         cfg.batch_size,
         seed=seed,
         start_step=start_step,

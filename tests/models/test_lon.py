@@ -123,5 +123,5 @@ def test_bad_checkpoints_raise_checkpoint_error(tmp_path, kind, message):
 
 
 def test_read_checkpoint_names_the_file(tmp_path):
-    with pytest.raises(CheckpointError, match="nope.pt"):
+    with pytest.raises(CheckpointError, match=r"nope\.pt"):
         read_checkpoint(tmp_path / "nope.pt", "lon")

@@ -83,8 +83,10 @@ def test_an_existing_run_needs_resume(tiny_samples, tmp_path):
 @pytest.mark.slow
 def test_two_process_ddp_with_gloo(tiny_samples, tmp_path):
     code = (
-        "from tests.training.test_trainer import SMALL; from lonplan.training.trainer import train; "
-        f"train({str(tiny_samples)!r}, {str(tmp_path / 'ddp')!r}, steps=3, train_config=SMALL, progress=False)"
+        "from tests.training.test_trainer import SMALL\n"
+        "from lonplan.training.trainer import train\n"
+        f"train({str(tiny_samples)!r}, {str(tmp_path / 'ddp')!r}, steps=3, "
+        "train_config=SMALL, progress=False)"
     )
     script = tmp_path / "ddp_main.py"
     script.write_text(code + "\n")
