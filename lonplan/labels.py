@@ -50,26 +50,51 @@ def occupancy_labels(
         paths: the actor's candidate paths (from :func:`lonplan.paths.candidate_paths`).
         horizon_s: prediction horizon H in seconds (the paper uses 3, 6 and 9).
     """
-    if not (np.isfinite(horizon_s) and horizon_s > 0):
-        raise ConfigError(f"horizon_s must be > 0, got {horizon_s}")
+    return occupancy_labels_multi(scene, actor_id, t_index, paths, (horizon_s,))[:, 0]
+
+
+def occupancy_labels_multi(
+    scene: Scene,
+    actor_id: str,
+    t_index: int,
+    paths: list[LanePath],
+    horizons_s: tuple[float, ...],
+) -> Int8Array:
+    """Labels (P,R,K) for several horizons at once, from one pass over the longest one.
+
+    Each cell gets the time step at which the swept footprint first reaches it; a horizon's
+    positives are the cells reached by then.
+    """
+    if not horizons_s or not all(np.isfinite(h) and h > 0 for h in horizons_s):
+        raise ConfigError(f"horizon_s must be > 0, got {horizons_s}")
     track = scene.track(actor_id)
     t0 = scene.check_t_index(t_index)
     if not paths:
-        return np.zeros((0, 0), dtype=np.int8)
+        return np.zeros((0, len(horizons_s), 0), dtype=np.int8)
     k = paths[0].num_cells
     if any(p.num_cells != k for p in paths):
         raise ConfigError("all paths of one actor must have the same number of cells")
-    t_end_wanted = t0 + scene.horizon_steps(horizon_s)
-    observed = t_end_wanted < scene.num_steps and bool(track.valid[t_end_wanted])
-    t_end = min(t_end_wanted, scene.num_steps - 1)
-    hulls = swept_footprint(track, t0, t_end)
+    ends = [t0 + scene.horizon_steps(h) for h in horizons_s]
+    t_last = min(max(ends), scene.num_steps - 1)
+    steps = np.flatnonzero(track.valid[t0 : t_last + 1]) + t0
+    # The footprint at the first valid step, then the hulls of consecutive footprints, each
+    # tagged with the step at which it is complete (its later footprint).
+    first = (
+        swept_footprint(track, int(steps[0]), int(steps[0])) if len(steps) else np.empty(0, object)
+    )
+    hulls = np.concatenate([first, swept_footprint(track, t0, t_last) if len(steps) > 1 else []])
+    hull_step = np.concatenate([steps[:1], steps[1:]]).astype(np.int64)
     cells = np.concatenate([p.cell_polygons for p in paths])
     valid = np.concatenate([p.cell_valid for p in paths])
-    hit = np.zeros(len(cells), dtype=bool)
+    first_hit = np.full(len(cells), np.iinfo(np.int64).max)
     if len(hulls):
         tree = shapely.STRtree(hulls)
-        cell_idx, _ = tree.query(cells, predicate="intersects")
-        hit[cell_idx] = True
-    labels = np.where(hit, 1, 0 if observed else -1).astype(np.int8)
-    labels[~valid] = -1
-    return labels.reshape(len(paths), k)
+        cell_idx, hull_idx = tree.query(cells, predicate="intersects")
+        np.minimum.at(first_hit, cell_idx, hull_step[hull_idx])
+    out = np.empty((len(cells), len(horizons_s)), dtype=np.int8)
+    for r, end in enumerate(ends):
+        observed = end < scene.num_steps and bool(track.valid[end])
+        hit = first_hit <= end
+        out[:, r] = np.where(hit, 1, 0 if observed else -1)
+    out[~valid] = -1
+    return out.reshape(len(paths), k, len(horizons_s)).transpose(0, 2, 1).copy()

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from lonplan import ConfigError, candidate_paths, occupancy_labels
+from lonplan.labels import occupancy_labels_multi
 from lonplan.map import LaneMap
 from tests.synthetic import lane_from_centerline, scene_with, straight, track_along, two_lane_road
 
@@ -70,3 +71,15 @@ def test_bad_horizon_and_no_paths():
     with pytest.raises(ConfigError, match="horizon_s must be > 0"):
         occupancy_labels(scene, "a", 0, paths, horizon_s=0.0)
     assert occupancy_labels(scene, "a", 0, [], horizon_s=3.0).shape == (0, 0)
+
+
+def test_multi_horizon_labels_equal_one_horizon_at_a_time():
+    t = np.arange(101) * 0.1
+    lateral = np.clip((t - 2.0) / 2.0, 0, 1) * 3.6
+    xy = np.stack([10.0 + 10.0 * t, lateral], axis=1)
+    valid = t <= 7.5
+    scene, paths = _drive(two_lane_road(), xy, valid)
+    multi = occupancy_labels_multi(scene, "a", 0, paths, (1.0, 3.0, 6.0, 9.0))
+    for r, h in enumerate((1.0, 3.0, 6.0, 9.0)):
+        assert (multi[:, r] == occupancy_labels(scene, "a", 0, paths, h)).all()
+    assert (multi[:, 3] == 1).sum() > (multi[:, 0] == 1).sum()

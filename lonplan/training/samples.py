@@ -47,7 +47,7 @@ from lonplan.errors import ConfigError, DataFormatError, SceneWarning
 from lonplan.features import ACTOR_FEATURES, PATH_FEATURES, actor_features, path_features
 from lonplan.io import Source, find_sources
 from lonplan.io.atomic import atomic_path, write_text_atomic
-from lonplan.labels import occupancy_labels
+from lonplan.labels import occupancy_labels_multi
 from lonplan.paths import candidate_paths
 from lonplan.raster import StaticMapRaster, pack_mask, path_mask, render_scene
 from lonplan.scene import ActorKind, Scene
