@@ -126,10 +126,7 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
                 paths = candidate_paths(scene, track.track_id, t, config.paths)
             if not paths:
                 continue
-            labels = np.stack(
-                [occupancy_labels(scene, track.track_id, t, paths, h) for h in config.horizons_s],
-                axis=1,
-            )  # (P, R, K)
+            labels = occupancy_labels_multi(scene, track.track_id, t, paths, config.horizons_s)
             informative = (labels >= 0).any(axis=(1, 2))
             if not informative.any():
                 continue
