@@ -1,0 +1,29 @@
+"""lonplan's benchmark suite: ``python -m benchmarks [--quick] [--only NAME]``.
+
+Each benchmark times lonplan on the real samples under ``tests/data`` against a
+deliberately straightforward reference implementation (``benchmarks/reference.py``) that
+computes the same result, checks that both agree, and reports medians, interquartile ranges
+and the speed-up (reference / lonplan) in one table, plus ``benchmarks/results/latest.json``.
+
+Benchmarks:
+
+- ``load_scenes``: :func:`lonplan.io.load_scenes` per source (AV2 motion forecasting, AV2
+  sensor logs, CommonRoad), against a loader that walks rows and points in Python.
+- ``paths_cells_labels``: candidate paths, cells and 6 s labels per actor-frame (every
+  vehicle observed at frames sampled at 1 Hz; at most 150 per source, evenly spread, 12 with
+  ``--quick``), against per-vertex projection, per-cell polygons and nested-loop labels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from benchmarks import load_scenes, paths_cells_labels
+from benchmarks.common import Settings
+from benchmarks.harness import Row
+
+BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
+    load_scenes.NAME: load_scenes.run,
+    paths_cells_labels.NAME: paths_cells_labels.run,
+}
+"""Benchmark name -> function running it (one row per case; notes on skipped cases)."""
