@@ -1,0 +1,47 @@
+import warnings
+
+import numpy as np
+import pytest
+
+from lonplan import ConfigError, load_scenes
+from lonplan.models.inference import load_model, predict, predict_all
+from lonplan.training.trainer import train
+from tests.training.test_trainer import SMALL
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tiny_samples, tmp_path_factory):
+    run = tmp_path_factory.mktemp("run")
+    train(tiny_samples, run, steps=3, train_config=SMALL, progress=False)
+    return load_model(run / "model.pt")
+
+
+@pytest.fixture(scope="module")
+def scene(tiny_scenes):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_scenes(tiny_scenes)[0]
+
+
+def test_predict_all_matches_single_predictions_and_is_deterministic(tiny_model, scene):
+    t = scene.num_steps // 2
+    batch = predict_all(scene, t, tiny_model, horizon_s=6.0)
+    assert batch, "some vehicle should have candidate paths"
+    for actor_id, occ in list(batch.items())[:3]:
+        single = predict(scene, actor_id, t, tiny_model, horizon_s=6.0)
+        np.testing.assert_allclose(single.p, occ.p, atol=1e-6)
+        assert occ.p.shape == (len(occ.paths), 40)
+        assert ((occ.p >= 0) & (occ.p <= 1)).all()
+        assert (occ.p[~occ.cell_valid] == 0).all()
+        # A cell shared by several paths has one probability.
+        for key in np.unique(occ.cell_keys[occ.cell_valid]):
+            values = occ.p[(occ.cell_keys == key) & occ.cell_valid]
+            assert np.ptp(values) < 1e-9
+    again = predict_all(scene, t, tiny_model, horizon_s=6.0)
+    assert all(np.array_equal(again[a].p, batch[a].p) for a in batch)
+
+
+def test_predict_rejects_a_horizon_the_model_does_not_have(tiny_model, scene):
+    actor = next(iter(predict_all(scene, 0, tiny_model, horizon_s=3.0)))
+    with pytest.raises(ConfigError, match=r"horizon_s 4\.0"):
+        predict(scene, actor, 0, tiny_model, horizon_s=4.0)
