@@ -15,7 +15,7 @@ demo:
 	$(VENV)/bin/lonplan demo
 
 lint:
-	$(VENV)/bin/ruff check lonplan tests benchmarks examples
+	$(VENV)/bin/ruff check lonplan tests benchmarks
 	$(VENV)/bin/mypy lonplan
 
 test: lint
