@@ -102,7 +102,12 @@ def hole_free_polygons(
     each piece's boundary is one ring. Pieces come in a deterministic order (by bounds).
     """
     out: list[shapely.Polygon] = []
-    for poly in shapely.get_parts(geometry):
+    parts = shapely.get_parts(geometry)
+    while any(shapely.get_num_geometries(parts) > 1) or any(
+        isinstance(p, shapely.GeometryCollection | shapely.MultiPolygon) for p in parts
+    ):
+        parts = shapely.get_parts(parts)  # flatten nested collections one level at a time
+    for poly in parts:
         if not isinstance(poly, shapely.Polygon) or poly.is_empty or poly.area <= 0:
             continue
         holes = [ring for ring in poly.interiors if shapely.Polygon(ring).area >= min_hole_area_m2]

@@ -205,3 +205,42 @@ def test_sdv_is_the_car_observed_throughout_that_drives_farthest():
 def test_files_are_readable_by_others(tiny_dataset):
     for path in tiny_dataset.glob("scenes/*/*"):
         assert os.access(path, os.R_OK)
+
+
+def test_crop_keeps_nearby_lanes_with_consistent_references(tiny_scenes):
+    import warnings
+
+    from lonplan.datagen.generate import crop_lane_map
+
+    scene = tiny_scenes[0]
+    sdv = scene.tracks["AV"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the crop's own dangling-reference warning is silenced
+        cropped = crop_lane_map(scene.map, [sdv], radius_m=30.0)
+    assert 0 < len(cropped) < len(scene.map)
+    for lane in cropped.lanes.values():
+        assert all(ref in cropped.lanes for ref in (*lane.successors, *lane.predecessors))
+    assert cropped.drivable_areas and all(not p.interiors for p in cropped.drivable_areas)
+    assert (cropped.distance_to_lanes(sdv.xy_m[sdv.valid]) < 2.0).all()
+
+
+def test_a_dataset_of_another_generator_version_is_refused(tmp_path, tiny_dataset):
+    out = tmp_path / "old"
+    shutil.copytree(tiny_dataset, out)
+    manifest = json.loads((out / DATASET_MANIFEST).read_text())
+    (out / DATASET_MANIFEST).write_text(json.dumps({**manifest, "generator_version": 0}))
+    with pytest.raises(ConfigError, match="generator version 0"):
+        generate_dataset(out, 2, **TINY)
+
+
+def test_xml_fcd_gives_the_same_scene_as_parquet(tmp_path, monkeypatch, tiny_scenes):
+    import lonplan.datagen.generate as generate
+    from lonplan.io import load_scenes
+
+    monkeypatch.setattr(generate, "sumo_writes_parquet", lambda: False)
+    (scene,) = load_scenes(generate_dataset(tmp_path / "xml", 1, **TINY))
+    reference = tiny_scenes[0]
+    assert scene.track_ids == reference.track_ids
+    for tid, track in scene.tracks.items():
+        np.testing.assert_array_equal(track.valid, reference.tracks[tid].valid)
+        np.testing.assert_allclose(track.xy_m, reference.tracks[tid].xy_m, atol=0.05)
