@@ -12,18 +12,22 @@ Benchmarks:
 - ``paths_cells_labels``: candidate paths, cells and 6 s labels per actor-frame (every
   vehicle observed at frames sampled at 1 Hz; at most 150 per source, evenly spread, 12 with
   ``--quick``), against per-vertex projection, per-cell polygons and nested-loop labels.
+- ``raster``: scene rasters per actor-frame, LITE and PAPER presets (at most 60 vehicle
+  actor-frames per source, 12 with ``--quick``), against a rasterizer that redraws every map
+  primitive and every box per frame (``benchmarks/bench_raster.py``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from benchmarks import load_scenes, paths_cells_labels
+from benchmarks import bench_raster, load_scenes, paths_cells_labels
 from benchmarks.common import Settings
 from benchmarks.harness import Row
 
 BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
     load_scenes.NAME: load_scenes.run,
     paths_cells_labels.NAME: paths_cells_labels.run,
+    bench_raster.NAME: bench_raster.run,
 }
 """Benchmark name -> function running it (one row per case; notes on skipped cases)."""
