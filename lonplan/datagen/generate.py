@@ -340,7 +340,13 @@ def generate_scene(settings: GeneratorSettings, index: int, out: Path) -> dict[s
         (stage / SCENE_INFO).write_text(json.dumps(record, indent=1))
         final = out / SCENES_DIR / scene_id
         final.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(stage, final)
+        try:
+            os.replace(stage, final)
+        except OSError:
+            if not (final / SCENE_INFO).is_file():
+                raise
+            # Another process finished this scene first (a worker left over from a killed
+            # run); scenes are deterministic, so its copy is as good as ours.
         return record
     finally:
         shutil.rmtree(work, ignore_errors=True)
