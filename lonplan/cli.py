@@ -120,7 +120,9 @@ def _cmd_plot_raster(args: argparse.Namespace) -> int:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        plot_raster_to_file(Path(args.source), args.actor, args.t, Path(args.out), preset=args.preset)
+        plot_raster_to_file(
+            Path(args.source), args.actor, args.t, Path(args.out), preset=args.preset
+        )
     print(args.out)
     return 0
 
@@ -162,7 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     cov.add_argument("--json", action="store_true")
     cov.set_defaults(func=_cmd_data_coverage)
 
-    samples = data.add_parser("samples", help="training samples (rasters, features, labels) in shards")
+    samples = data.add_parser(
+        "samples", help="training samples (rasters, features, labels) in shards"
+    )
     samples.add_argument("source")
     samples.add_argument("--out", required=True)
     samples.add_argument("--preset", choices=["lite", "paper"], default="lite")
