@@ -251,3 +251,88 @@ RASTER_LITE = RasterConfig(resolution_m=0.5, size_px=120)
 
 RASTER_PRESETS: dict[str, RasterConfig] = {"paper": RASTER_PAPER, "lite": RASTER_LITE}
 """Raster presets by name (``ModelConfig.raster`` names one of these)."""
+
+
+@dataclass(frozen=True)
+class UKFConfig:
+    """Unscented Kalman filter with the CTRA model (paper IV-B baseline, DESIGN section 7).
+
+    State (n = 6): x, y (m), heading (rad), speed (m/s), yaw rate (rad/s), acceleration
+    (m/s^2). Process noise is continuous white jerk along the heading and white yaw
+    acceleration; ``lonplan.baselines.tune_ukf`` picks both densities on training scenes.
+
+    Attributes:
+        jerk_psd_m2_s5: spectral density of the white jerk driving the speed chain
+            (position along the heading, speed, acceleration), in m^2/s^5.
+        yaw_accel_psd_rad2_s3: spectral density of the white yaw acceleration driving the
+            heading chain (heading, yaw rate), in rad^2/s^3.
+        position_std_m / heading_std_rad / speed_std_mps: measurement noise (1 sigma).
+        init_yaw_rate_std_radps / init_accel_std_mps2: prior spread of the two unmeasured
+            states at the first observation (their prior mean is 0).
+        use_heading / use_speed: update with the track's heading and speed, not only its
+            position.
+        alpha / beta / kappa: Merwe scaled sigma points (alpha = 1, beta = 2, kappa = 0 give
+            non-negative weights, hence positive semi-definite covariances).
+        history_s: the filter runs over the valid steps of the last ``history_s`` seconds.
+        min_history_steps: actors with fewer valid steps in that window are not predicted.
+        yaw_rate_eps_radps: below this |yaw rate| the straight-line (CTRV/CTRA zero-turn
+            limit) formulas replace the turning ones.
+        stop_at_zero_speed: predicted speed does not fall below 0 (a decelerating actor stops
+            instead of reversing). Off by default: plain CTRA scored better on the real
+            samples (the stop collapses the sigma points of every braking actor onto one
+            point, an overconfident prediction when it does not stop).
+
+    The defaults of the two densities are ``tune_ukf``'s choice on the real samples under
+    ``tests/data`` (AV2 and CommonRoad, 256 moving-vehicle actor-frames, 1..9 s); the
+    heading noise (0.3 rad) allows for box yaws that differ from the direction of motion.
+    """
+
+    jerk_psd_m2_s5: float = 0.3
+    yaw_accel_psd_rad2_s3: float = 1e-4
+    position_std_m: float = 0.3
+    heading_std_rad: float = 0.3
+    speed_std_mps: float = 0.5
+    init_yaw_rate_std_radps: float = 0.2
+    init_accel_std_mps2: float = 1.5
+    use_heading: bool = True
+    use_speed: bool = True
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+    history_s: float = 3.0
+    min_history_steps: int = 2
+    yaw_rate_eps_radps: float = 1e-4
+    stop_at_zero_speed: bool = False
+
+    def __post_init__(self) -> None:
+        for name in (
+            "jerk_psd_m2_s5",
+            "yaw_accel_psd_rad2_s3",
+            "history_s",
+            "yaw_rate_eps_radps",
+        ):
+            value = getattr(self, name)
+            _require(math.isfinite(value) and value >= 0, f"{name} must be >= 0, got {value}")
+        for name in (
+            "position_std_m",
+            "heading_std_rad",
+            "speed_std_mps",
+            "init_yaw_rate_std_radps",
+            "init_accel_std_mps2",
+            "alpha",
+        ):
+            value = getattr(self, name)
+            _require(math.isfinite(value) and value > 0, f"{name} must be > 0, got {value}")
+        _require(math.isfinite(self.beta), f"beta must be finite, got {self.beta}")
+        _require(
+            math.isfinite(self.kappa) and self.kappa > -6,
+            f"kappa must be > -6 (n + kappa > 0 for the 6 states), got {self.kappa}",
+        )
+        _require(
+            self.min_history_steps >= 1,
+            f"min_history_steps must be >= 1, got {self.min_history_steps}",
+        )
+
+
+UKF_DEFAULT = UKFConfig()
+"""The defaults; ``tune_ukf`` re-tunes the two process-noise densities on a training set."""
