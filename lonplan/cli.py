@@ -127,6 +127,19 @@ def _cmd_plot_raster(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_model_report(args: argparse.Namespace) -> int:
+    from lonplan.evaluation.model_report import model_report, parse_eval_sets, report_table
+    from lonplan.models.inference import load_model
+
+    model = load_model(args.model)
+    report = model_report(
+        model, Path(args.train_data), parse_eval_sets(args.data), Path(args.out), args.max_samples
+    )
+    print(report_table(report))
+    print(f"report: {Path(args.out) / 'report.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="lonplan", description=__doc__.splitlines()[0])
@@ -183,6 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--workers", type=int, default=0, help="DataLoader workers")
     tr.add_argument("--seed", type=int, default=0)
     tr.set_defaults(func=_cmd_train)
+
+    model = sub.add_parser("model", help="model reports").add_subparsers(
+        dest="model_command", required=True
+    )
+    rep = model.add_parser("report", help="loss vs base rate, reliability, Brier, ECE")
+    rep.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    rep.add_argument(
+        "--train-data", required=True, help="samples whose train split fits the base rate"
+    )
+    rep.add_argument("--data", action="append", required=True, help="NAME=SAMPLES_DIR[:SPLIT]")
+    rep.add_argument("--max-samples", type=int, default=20000)
+    rep.add_argument("--out", required=True)
+    rep.set_defaults(func=_cmd_model_report)
 
     plot = sub.add_parser("plot", help="figures").add_subparsers(dest="plot_command", required=True)
     scene = plot.add_parser("scene", help="map, actors, candidate paths and labelled cells")
