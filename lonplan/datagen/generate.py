@@ -179,7 +179,7 @@ def generate_dataset(
         raise ConfigError(f"num_scenes must be >= 0, got {num_scenes}")
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
-    out = Path(out_dir)
+    out = Path(out_dir).resolve()  # SUMO tools run in other working directories
     (out / SCENES_DIR).mkdir(parents=True, exist_ok=True)
     _check_manifest(out, settings)
     shutil.rmtree(out / TMP_DIR, ignore_errors=True)  # leftovers of a killed run

@@ -244,3 +244,10 @@ def test_xml_fcd_gives_the_same_scene_as_parquet(tmp_path, monkeypatch, tiny_sce
     for tid, track in scene.tracks.items():
         np.testing.assert_array_equal(track.valid, reference.tracks[tid].valid)
         np.testing.assert_allclose(track.xy_m, reference.tracks[tid].xy_m, atol=0.05)
+
+
+def test_a_relative_output_folder_works(tmp_path, monkeypatch):
+    # SUMO's tools run in their own working directories: the output path must be absolute.
+    monkeypatch.chdir(tmp_path)
+    out = generate_dataset("relative/data", 1, **TINY)
+    assert out.is_absolute() and len(list((out / "scenes").iterdir())) == 1
