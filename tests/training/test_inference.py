@@ -45,3 +45,16 @@ def test_predict_rejects_a_horizon_the_model_does_not_have(tiny_model, scene):
     actor = next(iter(predict_all(scene, 0, tiny_model, horizon_s=3.0)))
     with pytest.raises(ConfigError, match=r"horizon_s 4\.0"):
         predict(scene, actor, 0, tiny_model, horizon_s=4.0)
+
+
+def test_prediction_figure_draws_each_unique_cell_once(tiny_model, scene):
+    from lonplan.viz.occupancy_plot import plot_predictions
+
+    t = scene.num_steps // 2
+    preds = predict_all(scene, t, tiny_model, horizon_s=9.0)
+    fig = plot_predictions(scene, t, preds)
+    (cells,) = [c for c in fig.axes[0].collections if c.get_gid() == "cells_p"]
+    expected = sum(
+        len(np.unique(o.cell_keys[o.cell_valid & (o.p >= 0.02)])) for o in preds.values()
+    )
+    assert len(cells.get_paths()) == expected > 0
