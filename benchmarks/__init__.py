@@ -15,19 +15,28 @@ Benchmarks:
 - ``raster``: scene rasters per actor-frame, LITE and PAPER presets (at most 60 vehicle
   actor-frames per source, 12 with ``--quick``), against a rasterizer that redraws every map
   primitive and every box per frame (``benchmarks/bench_raster.py``).
+- ``grid_monte_carlo``: Monte Carlo occupancy (N = 1000 samples of a 3-mode, 90-step
+  mixture on the paper's 150 x 150 grid of 1 m) per moving-vehicle actor-frame, against one
+  shapely swept polygon per sample (``benchmarks/reference_grid.py``), timed on a subset of
+  the samples and scaled (``benchmarks/bench_grid.py``).
+- ``lon_model``: LaneOccupancyNet inference (paths/s) and training (samples/s), LITE and
+  PAPER, batched channels-last against per-path / NCHW use of the same network, with peak
+  memory (``benchmarks/bench_model.py``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from benchmarks import bench_raster, load_scenes, paths_cells_labels
+from benchmarks import bench_grid, bench_model, bench_raster, load_scenes, paths_cells_labels
 from benchmarks.common import Settings
 from benchmarks.harness import Row
 
 BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
     load_scenes.NAME: load_scenes.run,
     paths_cells_labels.NAME: paths_cells_labels.run,
+    bench_grid.NAME: bench_grid.run,
     bench_raster.NAME: bench_raster.run,
+    bench_model.NAME: bench_model.run,
 }
 """Benchmark name -> function running it (one row per case; notes on skipped cases)."""
