@@ -19,7 +19,6 @@ cells. Touching counts as intersecting, as in :mod:`lonplan.grid`.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -28,10 +27,8 @@ from lonplan.geometry import box_corners
 from lonplan.grid import GridSpec
 from lonplan.labels import swept_footprint
 from lonplan.predictors.mixture import TrajectoryMixture
+from lonplan.predictors.path_occupancy import PathOccupancy
 from lonplan.scene import Scene
-
-if TYPE_CHECKING:
-    from lonplan.models.inference import PathOccupancy
 
 
 def ref_cell_boxes(spec: GridSpec) -> np.ndarray:

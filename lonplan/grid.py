@@ -59,7 +59,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -67,10 +66,8 @@ import numpy.typing as npt
 from lonplan.errors import ConfigError
 from lonplan.geometry import FloatArray, box_corners
 from lonplan.predictors.mixture import TrajectoryMixture
+from lonplan.predictors.path_occupancy import PathOccupancy
 from lonplan.scene import Scene
-
-if TYPE_CHECKING:  # only read: importing it would pull in torch
-    from lonplan.models.inference import PathOccupancy
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]

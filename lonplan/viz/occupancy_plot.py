@@ -18,7 +18,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from lonplan.errors import ConfigError
-from lonplan.models.inference import PathOccupancy
+from lonplan.predictors.path_occupancy import PathOccupancy
 from lonplan.scene import Scene
 from lonplan.viz.scene_plot import _draw_actors, _draw_map
 
