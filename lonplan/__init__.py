@@ -18,9 +18,21 @@ from lonplan.io import find_sources, iter_scenes, load_scenes
 from lonplan.labels import occupancy_labels
 from lonplan.map import Lane, LaneKind, LaneMap
 from lonplan.paths import LanePath, candidate_paths
+from lonplan.predictors import PathOccupancy, TrajectoryMixture
 from lonplan.scene import ActorKind, Scene, Track
 
 __version__ = "0.1.0"
+
+_LAZY = {"load_model", "predict", "predict_all"}  # torch-backed: imported on first use
+
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY:
+        from lonplan.models import inference
+
+        return getattr(inference, name)
+    raise AttributeError(f"module 'lonplan' has no attribute {name!r}")
+
 
 __all__ = [
     "HORIZONS_S",
@@ -37,13 +49,18 @@ __all__ = [
     "MapError",
     "MapWarning",
     "PathConfig",
+    "PathOccupancy",
     "Scene",
     "SceneError",
     "SceneWarning",
     "Track",
+    "TrajectoryMixture",
     "candidate_paths",
     "find_sources",
     "iter_scenes",
+    "load_model",
     "load_scenes",
     "occupancy_labels",
+    "predict",
+    "predict_all",
 ]

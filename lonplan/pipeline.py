@@ -2,7 +2,8 @@
 
 ``run_demo`` is the main job: today the most complete pipeline that exists, on the bundled
 real Argoverse 2 scene and a freshly simulated SUMO scene: candidate paths, cells, labels,
-coverage statistics, and the paper's Figure 3 for one actor per scene.
+coverage statistics, the paper's Figure 3 for one actor per scene, and the shipped
+LaneOccupancyNet's predictions for every vehicle (one batch per scene) with their figure.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ def bundled_scene_path() -> Path:
 
 def run_demo(out_dir: Path, simulate: bool = True, horizon_s: float = 6.0) -> dict[str, object]:
     """Run the demo into ``out_dir``; returns (and writes) its summary."""
+    from lonplan.models.inference import load_model, predict_all, shipped_model_path
+    from lonplan.viz.occupancy_plot import plot_predictions
     from lonplan.viz.scene_plot import plot_scene, save_figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -51,6 +54,24 @@ def run_demo(out_dir: Path, simulate: bool = True, horizon_s: float = 6.0) -> di
             fig = plot_scene(scene, actor_id=None, t_index=t_index, horizon_s=horizon_s)
         figure = out_dir / f"paths_{scene.scene_id}.png"
         save_figure(fig, figure)
+        prediction: dict[str, object] = {}
+        if shipped_model_path().exists():
+            model = load_model()
+            t_pred = time.perf_counter()
+            preds = predict_all(scene, t_index, model, horizon_s=9.0)
+            elapsed = time.perf_counter() - t_pred
+            pred_fig = out_dir / f"occupancy_{scene.scene_id}.png"
+            save_figure(plot_predictions(scene, t_index, preds), pred_fig)
+            paths = sum(len(o.paths) for o in preds.values())
+            prediction = {
+                "actors": len(preds),
+                "paths": paths,
+                "seconds": round(elapsed, 3),
+                "max_p": round(
+                    max((float(o.p.max()) for o in preds.values() if o.paths), default=0.0), 3
+                ),
+                "figure": str(pred_fig),
+            }
         entry = {
             "label": label,
             "scene_id": scene.scene_id,
@@ -59,6 +80,7 @@ def run_demo(out_dir: Path, simulate: bool = True, horizon_s: float = 6.0) -> di
             "duration_s": round(scene.duration_s, 2),
             "coverage": coverage.to_json(),
             "figure": str(figure),
+            "prediction_9s": prediction,
             "seconds": round(time.perf_counter() - start, 2),
         }
         summary["scenes"].append(entry)  # type: ignore[attr-defined]
@@ -67,6 +89,11 @@ def run_demo(out_dir: Path, simulate: bool = True, horizon_s: float = 6.0) -> di
         )
         print(coverage.table())
         print(f"figure: {figure}")
+        if prediction:
+            print(
+                f"LON (9 s): {prediction['actors']} vehicles, {prediction['paths']} paths in "
+                f"{prediction['seconds']} s; figure: {prediction['figure']}"
+            )
     write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2))
     print(f"\nsummary: {out_dir / 'summary.json'}")
     return summary
