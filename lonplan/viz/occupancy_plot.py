@@ -11,7 +11,6 @@ import numpy as np
 import shapely
 from matplotlib import colormaps
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.collections import PolyCollection
 from matplotlib.colors import Normalize
@@ -20,7 +19,7 @@ from matplotlib.figure import Figure
 from lonplan.errors import ConfigError
 from lonplan.predictors.path_occupancy import PathOccupancy
 from lonplan.scene import Scene
-from lonplan.viz.scene_plot import _draw_actors, _draw_map
+from lonplan.viz.scene_plot import _draw_actors, _draw_map, figure_and_axes
 
 _MIN_P = 0.02  # cells below this are not drawn (they would only tint the whole map)
 
@@ -59,12 +58,7 @@ def plot_predictions(
     rings = list(np.concatenate(ring_sets)) if ring_sets else []
     probs = np.concatenate(prob_sets) if prob_sets else np.zeros(0)
     order = np.argsort(probs)
-    if ax is None:
-        fig = Figure(figsize=(10.0, 8.0), layout="constrained")
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot()
-    else:
-        fig = ax.get_figure(root=True)  # type: ignore[assignment]
+    fig, ax = figure_and_axes(ax)
     if extent_m is None:
         extent_m = _extent(scene, t, rings)
     x0, x1, y0, y1 = extent_m

@@ -203,12 +203,7 @@ def plot_scene(
         else np.zeros((0, config.num_cells), dtype=np.int8)
     )
 
-    if ax is None:
-        fig = Figure(figsize=(10.0, 8.0), layout="constrained")
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot()
-    else:
-        fig = ax.get_figure(root=True)  # type: ignore[assignment]
+    fig, ax = figure_and_axes(ax)
     if extent_m is None:
         extent_m = _default_extent(scene, actor_id, t, horizon_s, paths)
     x0, x1, y0, y1 = (float(v) for v in extent_m)
@@ -239,6 +234,15 @@ def plot_scene(
         frameon=False,
     )
     return fig
+
+
+def figure_and_axes(ax: Axes | None) -> tuple[Figure, Axes]:
+    """The figure holding ``ax``, or a new 10 x 8 in figure on the Agg canvas and its axes."""
+    if ax is not None:
+        return ax.get_figure(root=True), ax  # type: ignore[return-value]
+    fig = Figure(figsize=(10.0, 8.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
 
 
 def save_figure(fig: Figure, path: str | os.PathLike[str], dpi: int = _DPI) -> Path:
