@@ -205,12 +205,11 @@ def _path_relative_state(
 def _topology(lane_map: LaneMap, path: LanePath) -> tuple[int, float, int, float]:
     """(intersection lanes, distance to the first, branch points, distance to the first)."""
     # Arc length (from the projection) where each lane of the path starts.
-    starts = np.array(
-        [
-            path.stations_s_m[np.argmax(path.station_lane_index == i)]
-            for i in range(len(path.lane_ids))
-        ]
-    )
+    # A lane starts at the station before its first one: the joint with its predecessor
+    # (the joint point itself is stored once, with the predecessor).
+    first = np.searchsorted(path.station_lane_index, np.arange(len(path.lane_ids)))
+    starts = path.stations_s_m[np.maximum(first - 1, 0)]
+    starts[0] = 0.0
     in_path = np.unique(path.station_lane_index)
     lanes = [lane_map.lanes[path.lane_ids[i]] for i in in_path]
     inter = np.array([lane.is_intersection for lane in lanes])
