@@ -269,9 +269,19 @@ def compute_features(
     )
 
 
+CONSTANT_REL_STD = 0.01
+"""A feature whose training std is below this share of max(1, |mean|) counts as constant."""
+Z_CLIP = 6.0
+"""Standardized features are clipped to +-Z_CLIP, so that one out-of-range value from an
+unfamiliar source (another map format, a sensor glitch) cannot dominate the network."""
+
+
 @dataclass(frozen=True)
 class FeatureNormalizer:
     """Per-feature standardization fitted on a training split, saved with the model.
+
+    Features that were constant in training get std = inf (they standardize to 0);
+    standardized values are clipped to +-``Z_CLIP``.
 
     Attributes:
         actor_mean / actor_std: (F_a,) statistics of the actor features.
@@ -291,22 +301,24 @@ class FeatureNormalizer:
 
         def stats(x: Float32Array) -> tuple[Float32Array, Float32Array]:
             x64 = x.astype(np.float64)
-            std = x64.std(axis=0)
-            return x64.mean(axis=0).astype(np.float32), np.where(std > 1e-6, std, 1.0).astype(
-                np.float32
-            )
+            mean, std = x64.mean(axis=0), x64.std(axis=0)
+            # Constant in training (SUMO's fixed lane width): the model cannot have learnt
+            # from it, so it standardizes to 0 everywhere (std = inf) instead of amplifying
+            # whatever another source has there.
+            constant = std <= CONSTANT_REL_STD * np.maximum(1.0, np.abs(mean))
+            return mean.astype(np.float32), np.where(constant, np.inf, std).astype(np.float32)
 
         am, asd = stats(actor)
         pm, psd = stats(paths)
         return FeatureNormalizer(am, asd, pm, psd)
 
     def actor(self, x: Float32Array) -> Float32Array:
-        """Standardize actor features (..., F_a)."""
-        return ((x - self.actor_mean) / self.actor_std).astype(np.float32)
+        """Standardize actor features (..., F_a), clipped to +-Z_CLIP."""
+        return np.clip((x - self.actor_mean) / self.actor_std, -Z_CLIP, Z_CLIP).astype(np.float32)
 
     def path(self, x: Float32Array) -> Float32Array:
-        """Standardize path features (..., F_p)."""
-        return ((x - self.path_mean) / self.path_std).astype(np.float32)
+        """Standardize path features (..., F_p), clipped to +-Z_CLIP."""
+        return np.clip((x - self.path_mean) / self.path_std, -Z_CLIP, Z_CLIP).astype(np.float32)
 
     def to_arrays(self) -> dict[str, Float32Array]:
         """Arrays for a checkpoint."""

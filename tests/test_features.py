@@ -88,11 +88,15 @@ def test_normalizer_standardizes_and_checks_feature_counts():
     rng = np.random.default_rng(0)
     a = rng.normal(3.0, 2.0, size=(500, len(ACTOR_FEATURES))).astype(np.float32)
     p = rng.normal(-1.0, 0.5, size=(700, len(PATH_FEATURES))).astype(np.float32)
-    a[:, 0] = 7.0  # a constant feature keeps std 1, no division by zero
+    a[:, 0] = 7.0  # a constant feature standardizes to 0 (std = inf), no division by zero
     norm = FeatureNormalizer.fit(a, p)
     z = norm.path(p)
     assert np.abs(z.mean(0)).max() < 1e-4 and np.abs(z.std(0) - 1).max() < 1e-3
-    assert (norm.actor(a)[:, 0] == 0).all()
+    assert (norm.actor(a)[:, 0] == 0).all() and np.isinf(norm.actor_std[0])
+    assert (norm.actor(a + 1.0)[:, 0] == 0).all()  # another source's value does not matter
+    far = a.copy()
+    far[:, 1] = 1e6
+    assert norm.actor(far)[:, 1].max() == 6.0  # clipped
     round_trip = FeatureNormalizer.from_arrays(norm.to_arrays())
     np.testing.assert_array_equal(round_trip.path_std, norm.path_std)
     bad = {**norm.to_arrays(), "path_mean": norm.path_mean[:-1]}
