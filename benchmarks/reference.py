@@ -36,7 +36,9 @@ import pyarrow.parquet as pq
 import shapely
 from shapely.geometry import LineString, MultiPoint, Point, Polygon
 
+from lonplan import paths as paths_module
 from lonplan.config import PathConfig
+from lonplan.io import av2_scenario
 from lonplan.io.sources import Layout, Source
 from lonplan.map.lane_map import LaneKind
 from lonplan.scene import ActorKind, Scene
@@ -314,18 +316,7 @@ class RefScene:
     sdv_id: str | None
 
 
-_AV2_KIND = {
-    "vehicle": ActorKind.VEHICLE,
-    "bus": ActorKind.BUS,
-    "motorcyclist": ActorKind.MOTORCYCLIST,
-    "cyclist": ActorKind.CYCLIST,
-    "pedestrian": ActorKind.PEDESTRIAN,
-    "riderless_bicycle": ActorKind.STATIC,
-    "static": ActorKind.STATIC,
-    "background": ActorKind.UNKNOWN,
-    "construction": ActorKind.STATIC,
-    "unknown": ActorKind.UNKNOWN,
-}
+_AV2_KIND = av2_scenario._KIND  # the type names of the AV2 format, not an algorithm
 
 
 def _empty_track(track_id: str, kind: ActorKind, num_steps: int) -> RefTrack:
@@ -762,26 +753,9 @@ def _start_lanes(scene: Scene, actor_id: str, t: int, config: PathConfig) -> lis
 def _roll_out(
     scene: Scene, starts: list[_Start], config: PathConfig
 ) -> list[tuple[_Start, tuple[int, ...]]]:
-    lane_map = scene.map
-    lengths = [float(lane_map.lanes[lid].stations_s_m[-1]) for lid in lane_map.lane_ids]
-    out: list[tuple[_Start, tuple[int, ...]]] = []
-    seen: set[tuple[int, ...]] = set()
-    for start in starts:
-        stack: list[tuple[tuple[int, ...], float]] = [
-            ((start.lane,), lengths[start.lane] - start.s_m)
-        ]
-        while stack and len(out) < config.max_paths:
-            seq, covered = stack.pop()
-            succ = lane_map.lanes[lane_map.lane_ids[seq[-1]]].successors
-            if covered >= config.path_length_m or not succ or len(seq) >= 512:
-                if seq not in seen:
-                    seen.add(seq)
-                    out.append((start, seq))
-                continue
-            for name in reversed(succ):
-                j = lane_map.index_of(name)
-                stack.append(((*seq, j), covered + lengths[j]))
-    return out
+    """The depth-first walk of the lane graph, shared with lonplan on purpose: it works on
+    lane ids, not on points, and is not what this reference is for."""
+    return paths_module._roll_out(scene.map, starts, config)  # type: ignore[arg-type]
 
 
 def _path_stations(

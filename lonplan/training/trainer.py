@@ -48,7 +48,7 @@ from lonplan.io.atomic import atomic_path, write_text_atomic
 from lonplan.models.checkpoint import load_state, read_checkpoint, save_checkpoint
 from lonplan.models.lon import LaneOccupancyNet, masked_bce
 from lonplan.training.loader import ShardSamples, StepBatches
-from lonplan.training.samples import load_manifest, read_shard, shard_paths
+from lonplan.training.samples import load_manifest, shard_paths
 
 PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
     "lite": (MODEL_LITE, TRAIN_LITE),
@@ -126,7 +126,6 @@ def _validate(
     model: torch.nn.Module, loader: torch.utils.data.DataLoader, device: torch.device
 ) -> tuple[float, list[float]]:
     model.eval()
-    total = torch.zeros(3, dtype=torch.float64)
     loss_sum = None
     count = None
     with torch.inference_mode():
@@ -142,7 +141,6 @@ def _validate(
             loss_sum = per_h if loss_sum is None else loss_sum + per_h
             count = cnt if count is None else count + cnt
     model.train()
-    del total
     if loss_sum is None or count is None:
         return float("nan"), []
     by_h = (loss_sum / count.clamp(min=1e-9)).tolist()
@@ -392,11 +390,3 @@ def train(
         save_checkpoint(run / "model.pt", "lon", model, model_cfg, normalizer, {"card": card})
     world.close()
     return TrainResult(run, step, val_loss, elapsed, rate)
-
-
-def shard_sample_counts(data_dir: str | os.PathLike[str]) -> dict[str, int]:
-    """Samples per split (for the CLI's summary)."""
-    return {split: sum(n for _, n in shard_paths(data_dir, split)) for split in ("train", "val")}
-
-
-__all__ = ["PRESETS", "TrainResult", "fit_normalizer", "read_shard", "shard_sample_counts", "train"]
