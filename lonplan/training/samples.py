@@ -47,6 +47,7 @@ from lonplan.errors import ConfigError, DataFormatError, SceneWarning
 from lonplan.features import ACTOR_FEATURES, PATH_FEATURES, actor_features, path_features
 from lonplan.io import Source, find_sources
 from lonplan.io.atomic import atomic_path, write_text_atomic
+from lonplan.io.av2_scenario import scenario_files
 from lonplan.labels import occupancy_labels_multi
 from lonplan.paths import candidate_paths
 from lonplan.raster import StaticMapRaster, pack_mask, path_mask, render_scene
@@ -187,14 +188,19 @@ def read_shard(path: Path) -> dict[str, np.ndarray]:
 
 def _build_one(args: tuple[Source, Path, SampleConfig]) -> tuple[str, int, int]:
     source, shard_dir, config = args
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        scene = source.read()
-    path = shard_dir / f"{scene.scene_id}.npz"
-    if not path.exists():
-        write_shard(path, scene_samples(scene, config))
-    with np.load(path, allow_pickle=False) as data:
-        return scene.scene_id, len(data["frame_actor"]), len(data["sample_frame"])
+    # AV2-layout folders name their scene in the parquet file: a resumed build skips reading
+    # (and re-rasterizing) scenes whose shard is already there.
+    files = scenario_files(source.path) if source.path.is_dir() else None
+    scene_id = files[0].stem.removeprefix("scenario_") if files else None
+    if scene_id is None or not (shard_dir / f"{scene_id}.npz").exists():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            scene = source.read()
+        scene_id = scene.scene_id
+        if not (shard_dir / f"{scene_id}.npz").exists():
+            write_shard(shard_dir / f"{scene_id}.npz", scene_samples(scene, config))
+    with np.load(shard_dir / f"{scene_id}.npz", allow_pickle=False) as data:
+        return scene_id, len(data["frame_actor"]), len(data["sample_frame"])
 
 
 def build_samples(
