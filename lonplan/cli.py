@@ -106,6 +106,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         workers=args.workers,
         seed=args.seed,
+        model=args.model,
     )
     print(
         f"trained {result.steps} steps in {result.elapsed_s:.0f} s "
@@ -187,8 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     samples.add_argument("--workers", type=int, default=1)
     samples.set_defaults(func=_cmd_data_samples)
 
-    tr = sub.add_parser("train", help="train LaneOccupancyNet (resumable; torchrun for DDP)")
+    tr = sub.add_parser("train", help="train LaneOccupancyNet or MTP (resumable; torchrun for DDP)")
     tr.add_argument("--data", required=True, help="folder made by `lonplan data samples`")
+    tr.add_argument("--model", choices=["lon", "mtp"], default="lon")
     tr.add_argument("--out", required=True, help="run folder")
     tr.add_argument("--preset", choices=["lite", "paper"], default="lite")
     tr.add_argument("--steps", type=int, default=None)

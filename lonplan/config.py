@@ -139,6 +139,81 @@ MODEL_LITE = ModelConfig(
 
 
 @dataclass(frozen=True)
+class MTPConfig:
+    """MTP, the multimodal trajectory baseline (Cui et al. 2019; DESIGN section 7).
+
+    The same MobileNetV2-style backbone as LaneOccupancyNet over the same raster, without the
+    candidate path; the actor features are concatenated after pooling (as in the MTP paper).
+    Each of the M modes predicts, every ``dt_s`` up to ``horizon_s``, a bivariate Gaussian
+    (mean, sigma_x, sigma_y, rho) in the actor frame; a mode logit per mode.
+
+    Attributes:
+        name / raster / width_mult / backbone / head / fc / dropout: as in
+            :class:`ModelConfig` (the convolutional stages run back to back, then global
+            average pooling).
+        num_modes: M.
+        horizon_s / dt_s: prediction horizon and step.
+        mode_angle_rad: modes whose final point lies within this angle of the true final
+            point (seen from the actor) are the candidates; the nearest of them (mean
+            displacement) is the mode the loss trains. None within it: the smallest angle.
+        mode_loss_weight: weight of the mode cross entropy beside the Gaussian NLL.
+        min_sigma_m: floor of the predicted standard deviations.
+        position_scale_m: metres per unit of the network's mean output (keeps outputs O(1)).
+    """
+
+    name: str
+    raster: str
+    width_mult: float
+    backbone: tuple[tuple[int, int, int, int], ...]
+    head: tuple[tuple[int, int, int, int], ...]
+    fc: tuple[int, ...]
+    dropout: float = 0.1
+    num_modes: int = 3
+    horizon_s: float = 9.0
+    dt_s: float = 0.1
+    mode_angle_rad: float = math.pi / 6
+    mode_loss_weight: float = 1.0
+    min_sigma_m: float = 0.05
+    position_scale_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        _require(
+            self.raster in ("paper", "lite"),
+            f"raster must be 'paper' or 'lite', got {self.raster!r}",
+        )
+        _require(self.num_modes >= 1, f"num_modes must be >= 1, got {self.num_modes}")
+        _require(
+            self.horizon_s > 0 and self.dt_s > 0 and self.horizon_s >= self.dt_s,
+            f"horizon_s ({self.horizon_s}) and dt_s ({self.dt_s}) must be > 0, horizon >= step",
+        )
+        _require(self.min_sigma_m > 0, f"min_sigma_m must be > 0, got {self.min_sigma_m}")
+        _require(0 < self.mode_angle_rad <= math.pi, "mode_angle_rad must be in (0, pi]")
+
+    @property
+    def num_steps(self) -> int:
+        """T, the predicted steps."""
+        return round(self.horizon_s / self.dt_s)
+
+
+MTP_LITE = MTPConfig(
+    name="mtp_lite",
+    raster="lite",
+    width_mult=0.5,
+    backbone=MODEL_LITE.backbone,
+    head=MODEL_LITE.head,
+    fc=(256, 256),
+)
+MTP_PAPER = MTPConfig(
+    name="mtp_paper",
+    raster="paper",
+    width_mult=1.0,
+    backbone=MODEL_PAPER.backbone,
+    head=MODEL_PAPER.head,
+    fc=(2048, 1024),
+)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Optimization schedule (paper IV: Adam, 1e-4 decayed by 0.9 every 11,000 steps, 50k steps).
 
@@ -184,6 +259,10 @@ TRAIN_PAPER = TrainConfig(
 # Same staircase shape, compressed to what a CPU trains in well under an hour.
 TRAIN_LITE = TrainConfig(
     learning_rate=1e-3, decay_rate=0.9, decay_steps=1_000, steps=8_000, batch_size=64
+)
+# MTP learns from frames (one sample per actor-frame, not per path): fewer samples per epoch.
+TRAIN_MTP_LITE = TrainConfig(
+    learning_rate=1e-3, decay_rate=0.9, decay_steps=500, steps=3_000, batch_size=64
 )
 
 
@@ -336,3 +415,112 @@ class UKFConfig:
 
 UKF_DEFAULT = UKFConfig()
 """The defaults; ``tune_ukf`` re-tunes the two process-noise densities on a training set."""
+
+
+@dataclass(frozen=True)
+class KinematicLimits:
+    """Longitudinal and lateral limits of one actor kind, for timing its paths (DESIGN 9).
+
+    A timed profile changes speed within the comfortable limits where that reaches the
+    predicted reach in time, else within the maximum ones (a prediction of another road
+    user, so plausible rather than extreme manoeuvres).
+
+    Attributes:
+        max_accel_mps2 / max_decel_mps2: largest acceleration / deceleration (braking, a
+            positive number) along the path.
+        max_jerk_mps3: largest |jerk| along the path.
+        max_lat_accel_mps2: largest lateral acceleration; caps the speed on curves at
+            sqrt(max_lat_accel_mps2 / |kappa|).
+        max_speed_mps: the speed cap where the map has no speed limit.
+        comfort_accel_mps2 / comfort_decel_mps2 / comfort_jerk_mps3: the comfortable
+            limits, each at most its maximum.
+    """
+
+    max_accel_mps2: float
+    max_decel_mps2: float
+    max_jerk_mps3: float
+    max_lat_accel_mps2: float
+    max_speed_mps: float
+    comfort_accel_mps2: float
+    comfort_decel_mps2: float
+    comfort_jerk_mps3: float
+
+    def __post_init__(self) -> None:
+        for name in (
+            "max_accel_mps2",
+            "max_decel_mps2",
+            "max_jerk_mps3",
+            "max_lat_accel_mps2",
+            "max_speed_mps",
+            "comfort_accel_mps2",
+            "comfort_decel_mps2",
+            "comfort_jerk_mps3",
+        ):
+            value = getattr(self, name)
+            _require(math.isfinite(value) and value > 0, f"{name} must be > 0, got {value}")
+        for what in ("accel_mps2", "decel_mps2", "jerk_mps3"):
+            comfort, most = getattr(self, f"comfort_{what}"), getattr(self, f"max_{what}")
+            _require(
+                comfort <= most, f"comfort_{what} ({comfort}) must be <= max_{what} ({most})"
+            )
+
+
+# max accel, decel, jerk, lateral accel, speed; comfortable accel, decel, jerk
+LIMITS_VEHICLE = KinematicLimits(3.0, 6.0, 6.0, 3.0, 36.0, 1.5, 2.0, 2.0)
+LIMITS_BUS = KinematicLimits(1.5, 4.0, 3.0, 2.0, 25.0, 1.0, 1.5, 1.0)
+LIMITS_MOTORCYCLIST = KinematicLimits(4.0, 7.0, 10.0, 4.0, 40.0, 2.0, 2.5, 3.0)
+LIMITS_CYCLIST = KinematicLimits(1.5, 3.0, 3.0, 2.5, 10.0, 0.8, 1.5, 1.5)
+LIMITS_PEDESTRIAN = KinematicLimits(1.0, 2.0, 3.0, 2.0, 3.0, 0.5, 1.0, 1.5)
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Timing of most likely paths along arc length with ruckig (DESIGN section 9).
+
+    Attributes:
+        limits: (actor kind value, limits) pairs; kinds not listed use ``"vehicle"``'s.
+        speed_limit_factor: the lane speed limit times this is the speed cap (road users
+            exceed limits a little; SUMO's speed factors spread about 10 % around 1).
+        curvature_window_m: curvature is the heading change over +- this arc length
+            (smooths the kinks of polyline joints).
+        lateral_settle_s / lateral_settle_min_m: the actor's lateral offset from the path
+            centerline decays smoothly to 0 over max(``lateral_settle_min_m``, current speed
+            x ``lateral_settle_s``) of travel (a lane change onto a neighbour lane's path).
+        min_speed_cap_mps: floor of the speed cap (ruckig needs a positive maximum).
+    """
+
+    limits: tuple[tuple[str, KinematicLimits], ...] = (
+        ("vehicle", LIMITS_VEHICLE),
+        ("bus", LIMITS_BUS),
+        ("motorcyclist", LIMITS_MOTORCYCLIST),
+        ("cyclist", LIMITS_CYCLIST),
+        ("pedestrian", LIMITS_PEDESTRIAN),
+    )
+    speed_limit_factor: float = 1.2
+    curvature_window_m: float = 5.0
+    lateral_settle_s: float = 3.0
+    lateral_settle_min_m: float = 5.0
+    min_speed_cap_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        kinds = [k for k, _ in self.limits]
+        _require("vehicle" in kinds, "limits must include 'vehicle' (the fallback)")
+        _require(len(set(kinds)) == len(kinds), f"limits name a kind twice: {kinds}")
+        for name in (
+            "speed_limit_factor",
+            "curvature_window_m",
+            "lateral_settle_s",
+            "lateral_settle_min_m",
+            "min_speed_cap_mps",
+        ):
+            value = getattr(self, name)
+            _require(math.isfinite(value) and value > 0, f"{name} must be > 0, got {value}")
+
+    def limits_for(self, kind: str) -> KinematicLimits:
+        """The limits of an actor kind (an ``ActorKind`` or its value)."""
+        table = dict(self.limits)
+        return table.get(str(getattr(kind, "value", kind)), table["vehicle"])
+
+
+TIMING_DEFAULT = TimingConfig()
+"""Limits by actor kind for timing predicted paths (plausible, not extreme, manoeuvres)."""

@@ -44,3 +44,38 @@ def real_scene() -> Callable[[str], tuple[list, float]]:
 
 
 # --- end of the real data samples ------------------------------------------------------------
+
+
+# --- Tiny simulated data (SUMO, built once per session) ----------------------------------------
+# `tiny_scenes`: three 8 s SUMO grid scenes; `tiny_samples`: their training shards (LITE
+# rasters, 3 frames per step), shared by the training, model, evaluation and planning tests.
+
+
+def _tiny_config():
+    from lonplan.training.samples import SampleConfig
+
+    return SampleConfig(raster="lite", max_frames_per_step=3, val_fraction=0.34)
+
+
+@pytest.fixture(scope="session")
+def tiny_scenes(tmp_path_factory):
+    """Three short simulated scenes (a few seconds of SUMO)."""
+    from lonplan.datagen.generate import generate_dataset
+
+    out = tmp_path_factory.mktemp("scenes")
+    generate_dataset(out, 3, duration_s=8.0, warmup_s=30.0, seed=3, network="grid", progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_samples(tiny_scenes, tmp_path_factory):
+    """Training shards of the tiny scenes."""
+    from lonplan.training.samples import build_samples
+
+    out = tmp_path_factory.mktemp("samples")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return build_samples(tiny_scenes, out, _tiny_config(), progress=False)
+
+
+# --- end of the tiny simulated data -------------------------------------------------------------

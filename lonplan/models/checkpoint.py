@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lonplan.config import ModelConfig
+from lonplan.config import ModelConfig, MTPConfig
 from lonplan.errors import CheckpointError, ConfigError
 from lonplan.features import ACTOR_FEATURES, PATH_FEATURES, FeatureNormalizer
 from lonplan.io.atomic import atomic_path
@@ -25,7 +25,7 @@ from lonplan.io.atomic import atomic_path
 FORMAT_VERSION = 1
 
 
-def config_to_dict(config: ModelConfig) -> dict[str, Any]:
+def config_to_dict(config: ModelConfig | MTPConfig) -> dict[str, Any]:
     """A model config as plain lists and numbers."""
     return {k: _plain(v) for k, v in dataclasses.asdict(config).items()}
 
@@ -36,14 +36,14 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def config_from_dict(data: dict[str, Any]) -> ModelConfig:
-    """Inverse of :func:`config_to_dict` (nested lists back to tuples)."""
+def config_from_dict(data: dict[str, Any], cls: type[Any] = ModelConfig) -> Any:
+    """Inverse of :func:`config_to_dict` (nested lists back to tuples) for ``cls``."""
 
     def tup(v: Any) -> Any:
         return tuple(tup(x) for x in v) if isinstance(v, list) else v
 
     try:
-        return ModelConfig(**{k: tup(v) for k, v in data.items()})
+        return cls(**{k: tup(v) for k, v in data.items()})
     except (TypeError, ConfigError) as exc:
         raise CheckpointError(f"model config in checkpoint is invalid ({exc})") from None
 
@@ -52,7 +52,7 @@ def save_checkpoint(
     path: str | os.PathLike[str],
     kind: str,
     model: torch.nn.Module,
-    config: ModelConfig,
+    config: ModelConfig | MTPConfig,
     normalizer: FeatureNormalizer,
     extra: dict[str, Any] | None = None,
 ) -> Path:

@@ -1,6 +1,7 @@
 """Streaming samples from shards into batches, deterministically, for training and resume.
 
-``ShardSamples`` is a map-style dataset over (shard, row) with a small per-worker cache of
+``ShardSamples`` (LON: one item per actor-frame x path) and ``FrameSamples`` (MTP: one item
+per actor-frame) are map-style datasets over (shard, row) with a small per-worker cache of
 decoded shards; ``StepBatches`` yields the sample indices of each global step from
 ``(seed, step)`` alone: shards are shuffled per epoch and samples shuffled within blocks of
 ``block_shards`` shards, so that a worker holds at most a block in memory, and a resumed run
@@ -19,12 +20,46 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lonplan.errors import DataFormatError
 from lonplan.features import FeatureNormalizer
 from lonplan.raster import composite_path, unpack_mask
 from lonplan.training.samples import read_shard
 
 
-class ShardSamples(torch.utils.data.Dataset):
+class _ShardRows(torch.utils.data.Dataset):
+    """Rows of a list of shards with a small per-worker cache of decoded shards."""
+
+    def __init__(self, shards: Sequence[tuple[Path, int]], cache_shards: int = 4):
+        self.paths = [Path(p) for p, _ in shards]
+        self.counts = np.array([n for _, n in shards], dtype=np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts)])
+        self.cache_shards = cache_shards
+        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def _shard(self, i: int) -> dict[str, np.ndarray]:
+        if i in self._cache:
+            self._cache.move_to_end(i)
+            return self._cache[i]
+        data = read_shard(self.paths[i])
+        self._cache[i] = data
+        while len(self._cache) > self.cache_shards:
+            self._cache.popitem(last=False)
+        return data
+
+    def _row(self, index: int) -> tuple[dict[str, np.ndarray], int]:
+        shard = int(np.searchsorted(self.offsets, index, side="right") - 1)
+        return self._shard(shard), int(index - self.offsets[shard])
+
+
+def _image(raster: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(raster.transpose(2, 0, 1))).float().div_(255.0)
+
+
+class ShardSamples(_ShardRows):
     """Samples of a list of shards: (raster (3,H,W) float32, features (F,), labels (R,K), weight).
 
     Args:
@@ -43,38 +78,18 @@ class ShardSamples(torch.utils.data.Dataset):
         moving_speed_mps: float = 0.5,
         cache_shards: int = 4,
     ):
-        self.paths = [Path(p) for p, _ in shards]
-        self.counts = np.array([n for _, n in shards], dtype=np.int64)
-        self.offsets = np.concatenate([[0], np.cumsum(self.counts)])
+        super().__init__(shards, cache_shards)
         self.normalizer = normalizer
         self.stopped_weight = stopped_weight
         self.moving_speed_mps = moving_speed_mps
-        self.cache_shards = cache_shards
-        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
-
-    def __len__(self) -> int:
-        return int(self.offsets[-1])
-
-    def _shard(self, i: int) -> dict[str, np.ndarray]:
-        if i in self._cache:
-            self._cache.move_to_end(i)
-            return self._cache[i]
-        data = read_shard(self.paths[i])
-        self._cache[i] = data
-        while len(self._cache) > self.cache_shards:
-            self._cache.popitem(last=False)
-        return data
 
     def __getitem__(
         self, index: int
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        shard = int(np.searchsorted(self.offsets, index, side="right") - 1)
-        row = int(index - self.offsets[shard])
-        data = self._shard(shard)
+        data, row = self._row(index)
         frame = int(data["sample_frame"][row])
         raster = data["rasters"][frame]
         mask = unpack_mask(data["masks"][row], raster.shape[:2])
-        image = composite_path(raster, mask)
         features = np.concatenate(
             [
                 self.normalizer.actor(data["actor_features"][frame]),
@@ -84,10 +99,64 @@ class ShardSamples(torch.utils.data.Dataset):
         moving = data["frame_speed_mps"][frame] > self.moving_speed_mps
         weight = 1.0 if moving else self.stopped_weight
         return (
-            torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))).float().div_(255.0),
+            _image(composite_path(raster, mask)),
             torch.from_numpy(features),
             torch.from_numpy(data["labels"][row].astype(np.int64)),
             torch.tensor(weight, dtype=torch.float32),
+        )
+
+
+class FrameSamples(_ShardRows):
+    """Frames of a list of shards for trajectory models (MTP): the raster without a path.
+
+    Items: (raster (3,H,W) float32, actor features (F_a,), future (T_f,2) in the actor frame,
+    future validity (T_f,), weight).
+
+    Args:
+        shards: (path, frame count) per shard; each shard needs the future arrays
+            (``frame_future_m``, see :mod:`lonplan.training.samples`).
+        normalizer / stopped_weight / moving_speed_mps / cache_shards: as in ShardSamples.
+        num_steps: T_f, the future steps the model predicts (a prefix of the stored ones).
+    """
+
+    def __init__(
+        self,
+        shards: Sequence[tuple[Path, int]],
+        normalizer: FeatureNormalizer,
+        num_steps: int,
+        stopped_weight: float = 0.2,
+        moving_speed_mps: float = 0.5,
+        cache_shards: int = 4,
+    ):
+        super().__init__(shards, cache_shards)
+        self.normalizer = normalizer
+        self.num_steps = num_steps
+        self.stopped_weight = stopped_weight
+        self.moving_speed_mps = moving_speed_mps
+
+    def __getitem__(
+        self, index: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        data, row = self._row(index)
+        if "frame_future_m" not in data:
+            raise DataFormatError(
+                f"{self.paths[int(np.searchsorted(self.offsets, index, side='right') - 1)]}: "
+                "no future trajectories; run lonplan.training.samples.add_frame_futures"
+            )
+        future = data["frame_future_m"][row, : self.num_steps]
+        if len(future) < self.num_steps:
+            raise DataFormatError(
+                f"shard futures have {len(future)} steps, the model predicts {self.num_steps}"
+            )
+        moving = data["frame_speed_mps"][row] > self.moving_speed_mps
+        return (
+            _image(data["rasters"][row]),
+            torch.from_numpy(self.normalizer.actor(data["actor_features"][row])),
+            torch.from_numpy(np.ascontiguousarray(future)),
+            torch.from_numpy(
+                np.ascontiguousarray(data["frame_future_valid"][row, : self.num_steps])
+            ),
+            torch.tensor(1.0 if moving else self.stopped_weight, dtype=torch.float32),
         )
 
 

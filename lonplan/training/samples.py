@@ -12,12 +12,16 @@ resumes at the first missing shard):
 - ``rasters`` (F, H, W, 3) uint8, ``actor_features`` (F, F_a) float32,
   ``frame_actor`` (F,) str, ``frame_t_index`` (F,) int, ``frame_speed_mps`` (F,) float32;
 - ``sample_frame`` (S,) int (row in the frame arrays), ``masks`` (S, ceil(H*W/8)) uint8,
-  ``path_features`` (S, F_p) float32, ``labels`` (S, R, K) int8 for the R horizons.
+  ``path_features`` (S, F_p) float32, ``labels`` (S, R, K) int8 for the R horizons;
+- ``frame_future_m`` (F, T_f, 2) float32 and ``frame_future_valid`` (F, T_f) bool: each
+  frame's future centre positions in its actor frame every ``FUTURE_DT_S`` up to the
+  longest horizon (the trajectory targets of MTP). Shards built before these existed get
+  them from :func:`add_frame_futures`.
 
 With ``RASTER_LITE`` a frame costs 43 KB before compression (about 5-8 KB in the shard);
 ``max_frames_per_step`` caps the frames per time step so that dense scenes stay bounded.
 
-Shapes: F frames, S samples, R horizons, K cells, F_a / F_p feature counts.
+Shapes: F frames, S samples, R horizons, K cells, F_a / F_p feature counts, T_f future steps.
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ from lonplan.raster import StaticMapRaster, pack_mask, path_mask, render_scene
 from lonplan.scene import ActorKind, Scene
 
 SAMPLES_MANIFEST = "samples.json"
+FUTURE_DT_S = 0.1
 RASTERS = {"lite": RASTER_LITE, "paper": RASTER_PAPER}
 TRAINABLE_KINDS = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLIST})
 
@@ -98,6 +103,81 @@ def is_validation_scene(scene_id: str, val_fraction: float) -> bool:
     """Deterministic scene-level split: a hash of the id, so it never depends on order."""
     digest = hashlib.sha256(scene_id.encode()).digest()
     return int.from_bytes(digest[:4], "little") / 2**32 < val_fraction
+
+
+def future_in_actor_frame(
+    scene: Scene, actor_id: str, t_index: int, horizon_s: float, dt_s: float = FUTURE_DT_S
+) -> tuple[np.ndarray, np.ndarray]:
+    """An actor's future centres in its frame at ``dt_s, 2 dt_s, ..., horizon_s`` after ``t_index``.
+
+    Positions are interpolated linearly between the scene's steps, so that scenes at any rate
+    give targets on one time base; a time is valid where both neighbouring steps are.
+
+    Returns:
+        (T_f, 2) float32 positions (actor frame: +x along the current heading) and (T_f,)
+        validity, T_f = round(horizon_s / dt_s).
+    """
+    track = scene.track(actor_id)
+    t = scene.check_t_index(t_index)
+    n = round(horizon_s / dt_s)
+    times = scene.timestamps_s[t] + dt_s * np.arange(1, n + 1)
+    ts = scene.timestamps_s
+    hi = np.clip(np.searchsorted(ts, times - 1e-9), 1, len(ts) - 1)
+    lo = hi - 1
+    w = np.clip((times - ts[lo]) / (ts[hi] - ts[lo]), 0.0, 1.0)[:, None]
+    xy = (1 - w) * track.xy_m[lo] + w * track.xy_m[hi]
+    valid = track.valid[lo] & track.valid[hi] & (times <= ts[-1] + 1e-9)
+    c, s_ = np.cos(track.heading_rad[t]), np.sin(track.heading_rad[t])
+    d = xy - track.xy_m[t]
+    local = np.stack([c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1]], axis=1)
+    return np.where(valid[:, None], local, 0.0).astype(np.float32), valid
+
+
+def _frame_futures(
+    scene: Scene, actors: Sequence[Any], t_indices: Sequence[Any], horizon_s: float
+) -> dict[str, np.ndarray]:
+    n = round(horizon_s / FUTURE_DT_S)
+    pos = np.zeros((len(actors), n, 2), np.float32)
+    valid = np.zeros((len(actors), n), bool)
+    for i, (actor_id, t) in enumerate(zip(actors, t_indices, strict=True)):
+        pos[i], valid[i] = future_in_actor_frame(scene, str(actor_id), int(t), horizon_s)
+    return {"frame_future_m": pos, "frame_future_valid": valid}
+
+
+def add_frame_futures(
+    data_dir: str | os.PathLike[str], source_path: str | os.PathLike[str], progress: bool = True
+) -> int:
+    """Add the future-trajectory arrays to shards built before they existed (in place, atomic).
+
+    Each shard is rewritten at most once: shards that hold the arrays are skipped, so a killed
+    run resumes. Returns the number of shards rewritten.
+    """
+    manifest = load_manifest(data_dir)
+    horizon_s = max(manifest["config"]["horizons_s"])
+    todo = []
+    for entry in manifest["shards"]:
+        path = Path(data_dir) / entry["file"]
+        with np.load(path, allow_pickle=False) as data:
+            if "frame_future_m" not in data.files:
+                todo.append((entry["scene_id"], path))
+    if not todo:
+        return 0
+    by_id = {}
+    for source in find_sources(source_path):
+        files = scenario_files(source.path) if source.path.is_dir() else None
+        if files:
+            by_id[files[0].stem.removeprefix("scenario_")] = source
+    for scene_id, path in tqdm(todo, desc="futures", unit="shard", disable=not progress):
+        if scene_id not in by_id:
+            raise DataFormatError(f"{source_path}: no scene {scene_id!r} for shard {path}")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            scene = by_id[scene_id].read()
+        data = read_shard(path)
+        actors, t_indices = data["frame_actor"].tolist(), data["frame_t_index"].tolist()
+        data.update(_frame_futures(scene, actors, t_indices, horizon_s))
+        write_shard(path, data)
+    return len(todo)
 
 
 def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
@@ -147,7 +227,11 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
     h, w = rcfg.size_px, rcfg.size_px
     k = config.paths.num_cells
     r = len(config.horizons_s)
+    futures = _frame_futures(
+        scene, frames["frame_actor"], frames["frame_t_index"], max(config.horizons_s)
+    )
     return {
+        **futures,
         "rasters": np.asarray(frames["rasters"], np.uint8).reshape(-1, h, w, 3),
         "actor_features": np.asarray(frames["actor_features"], np.float32).reshape(
             -1, len(ACTOR_FEATURES)
@@ -273,11 +357,19 @@ def load_manifest(data_dir: str | os.PathLike[str]) -> dict[str, Any]:
         raise DataFormatError(f"{path}: malformed manifest ({exc})") from None
 
 
-def shard_paths(data_dir: str | os.PathLike[str], split: str) -> Sequence[tuple[Path, int]]:
-    """(shard path, sample count) of one split (``"train"`` or ``"val"``), non-empty only."""
+def shard_paths(
+    data_dir: str | os.PathLike[str], split: str, unit: str = "samples"
+) -> Sequence[tuple[Path, int]]:
+    """(shard path, count) of one split (``"train"`` or ``"val"``), non-empty shards only.
+
+    ``unit`` is what is counted: ``"samples"`` (actor-frame x path, LON) or ``"frames"``
+    (actor-frames, MTP).
+    """
+    if unit not in ("samples", "frames"):
+        raise ConfigError(f"unit must be 'samples' or 'frames', got {unit!r}")
     manifest = load_manifest(data_dir)
     return [
-        (Path(data_dir) / s["file"], int(s["samples"]))
+        (Path(data_dir) / s["file"], int(s[unit]))
         for s in manifest["shards"]
         if s["split"] == split and s["samples"] > 0
     ]

@@ -1,9 +1,15 @@
-"""Training of LaneOccupancyNet, resumable and distributed.
+"""Training of LaneOccupancyNet and of the MTP baseline, resumable and distributed.
 
 Adam with the paper's staircase schedule, validation, logs, atomic checkpoints, exact
-resume, and DistributedDataParallel under ``torchrun``.
+resume, and DistributedDataParallel under ``torchrun``. Both models learn from the same
+sample shards with the same loop; a :class:`_Task` holds what differs (the network, the
+dataset items, the loss): LON trains on actor-frame x path samples with the masked BCE,
+MTP (``--model mtp``) on actor-frames with its Gaussian NLL + mode cross entropy
+(:mod:`lonplan.models.mtp`). MTP's validation columns hold the loss and, in
+``val_loss_by_horizon``, the minimum-over-modes final displacement (m) at each label horizon.
 
-``lonplan train --data DIR --preset lite|paper --steps N --out RUN_DIR [--resume]`` writes:
+``lonplan train --data DIR [--model lon|mtp] --preset lite|paper --steps N --out RUN_DIR
+[--resume]`` writes:
 
 - ``RUN_DIR/checkpoints/latest.pt`` (every ``checkpoint_every`` steps; model, optimizer,
   step, random state), from which ``--resume`` continues a killed run exactly where it
@@ -37,9 +43,13 @@ from tqdm import tqdm
 from lonplan.config import (
     MODEL_LITE,
     MODEL_PAPER,
+    MTP_LITE,
+    MTP_PAPER,
     TRAIN_LITE,
+    TRAIN_MTP_LITE,
     TRAIN_PAPER,
     ModelConfig,
+    MTPConfig,
     TrainConfig,
 )
 from lonplan.errors import CheckpointError, ConfigError
@@ -47,13 +57,19 @@ from lonplan.features import FeatureNormalizer
 from lonplan.io.atomic import atomic_path, write_text_atomic
 from lonplan.models.checkpoint import load_state, read_checkpoint, save_checkpoint
 from lonplan.models.lon import LaneOccupancyNet, masked_bce
-from lonplan.training.loader import ShardSamples, StepBatches
-from lonplan.training.samples import load_manifest, shard_paths
+from lonplan.models.mtp import MTPNet, decode, mtp_loss
+from lonplan.training.loader import FrameSamples, ShardSamples, StepBatches
+from lonplan.training.samples import FUTURE_DT_S, load_manifest, shard_paths
 
 PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
     "lite": (MODEL_LITE, TRAIN_LITE),
     "paper": (MODEL_PAPER, TRAIN_PAPER),
 }
+MTP_PRESETS: dict[str, tuple[MTPConfig, TrainConfig]] = {
+    "lite": (MTP_LITE, TRAIN_MTP_LITE),
+    "paper": (MTP_PAPER, TRAIN_PAPER),
+}
+MODELS = ("lon", "mtp")
 LOG_FIELDS = (
     "step",
     "lr",
@@ -122,32 +138,128 @@ def _lr_at(step: int, cfg: TrainConfig) -> float:
     return cfg.learning_rate * cfg.decay_rate ** (step // cfg.decay_steps)
 
 
+class _Task:
+    """What one model kind trains on and how (the loop in :func:`train` is shared)."""
+
+    kind = "lon"
+    unit = "samples"
+
+    def __init__(self, config: ModelConfig, stopped_weight: float, moving_speed_mps: float):
+        self.config = config
+        self.stopped_weight = stopped_weight
+        self.moving_speed_mps = moving_speed_mps
+
+    def build(self) -> torch.nn.Module:
+        return LaneOccupancyNet(self.config)
+
+    def dataset(
+        self, shards: list[tuple[Path, int]], normalizer: FeatureNormalizer
+    ) -> ShardSamples | FrameSamples:
+        return ShardSamples(shards, normalizer, self.stopped_weight, self.moving_speed_mps)
+
+    def loss(self, model: torch.nn.Module, batch: list[torch.Tensor]) -> torch.Tensor:
+        raster, feats, labels, weight = batch
+        return masked_bce(model(_channels_last(raster), feats), labels, weight)
+
+    def validate_batch(
+        self, model: torch.nn.Module, batch: list[torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-part sums (R,) and their weights (R,) of one validation batch."""
+        raster, feats, labels, weight = batch
+        logits = model(_channels_last(raster), feats)
+        mask = (labels >= 0).to(logits.dtype) * weight.view(-1, 1, 1)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(
+            logits, labels.clamp(min=0).to(logits.dtype), reduction="none"
+        )
+        return (bce * mask).sum(dim=(0, 2)), mask.sum(dim=(0, 2))
+
+    def total(self, sums: torch.Tensor, counts: torch.Tensor) -> tuple[float, list[float]]:
+        by_h = (sums / counts.clamp(min=1e-9)).tolist()
+        return float(sums.sum() / counts.sum().clamp(min=1e-9)), by_h
+
+
+class _MTPTask(_Task):
+    kind = "mtp"
+    unit = "frames"
+    config: MTPConfig  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        config: MTPConfig,
+        stopped_weight: float,
+        moving_speed_mps: float,
+        horizons_s: tuple[float, ...],
+    ):
+        super().__init__(config, stopped_weight, moving_speed_mps)  # type: ignore[arg-type]
+        self.horizon_steps = [round(h / config.dt_s) - 1 for h in horizons_s]
+
+    def build(self) -> torch.nn.Module:
+        return MTPNet(self.config)
+
+    def dataset(
+        self, shards: list[tuple[Path, int]], normalizer: FeatureNormalizer
+    ) -> ShardSamples | FrameSamples:
+        return FrameSamples(
+            shards,
+            normalizer,
+            self.config.num_steps,
+            self.stopped_weight,
+            self.moving_speed_mps,
+        )
+
+    def loss(self, model: torch.nn.Module, batch: list[torch.Tensor]) -> torch.Tensor:
+        raster, feats, future, valid, weight = batch
+        raw, logits = model(_channels_last(raster), feats)
+        return mtp_loss(raw, logits, future, valid, self.config, weight)[0]
+
+    def validate_batch(
+        self, model: torch.nn.Module, batch: list[torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sums of [loss, minFDE at each horizon] and their counts."""
+        raster, feats, future, valid, weight = batch
+        raw, logits = model(_channels_last(raster), feats)
+        loss = mtp_loss(raw, logits, future, valid, self.config, weight)[0]
+        n = weight.sum()
+        mean = decode(raw, self.config)[0]
+        sums, counts = [loss * n], [n]
+        for step in self.horizon_steps:
+            ok = valid[:, step]
+            fde = torch.linalg.norm(mean[:, :, step] - future[:, None, step], dim=-1).amin(1)
+            sums.append(fde[ok].sum())
+            counts.append(ok.sum().to(fde.dtype))
+        return torch.stack(sums), torch.stack(counts)
+
+    def total(self, sums: torch.Tensor, counts: torch.Tensor) -> tuple[float, list[float]]:
+        parts = (sums / counts.clamp(min=1e-9)).tolist()
+        return float(parts[0]), parts[1:]
+
+
+def _channels_last(raster: torch.Tensor) -> torch.Tensor:
+    return raster.contiguous(memory_format=torch.channels_last)
+
+
 def _validate(
-    model: torch.nn.Module, loader: torch.utils.data.DataLoader, device: torch.device
+    task: _Task,
+    model: torch.nn.Module,
+    loader: torch.utils.data.DataLoader,
+    device: torch.device,
 ) -> tuple[float, list[float]]:
     model.eval()
-    loss_sum = None
-    count = None
+    sums: torch.Tensor | None = None
+    counts: torch.Tensor | None = None
     with torch.inference_mode():
-        for raster, feats, labels, weight in loader:
-            logits = model(raster.to(device, memory_format=torch.channels_last), feats.to(device))
-            labels = labels.to(device)
-            mask = (labels >= 0).to(logits.dtype) * weight.to(device).view(-1, 1, 1)
-            bce = torch.nn.functional.binary_cross_entropy_with_logits(
-                logits, labels.clamp(min=0).to(logits.dtype), reduction="none"
-            )
-            per_h = (bce * mask).sum(dim=(0, 2)).double().cpu()
-            cnt = mask.sum(dim=(0, 2)).double().cpu()
-            loss_sum = per_h if loss_sum is None else loss_sum + per_h
-            count = cnt if count is None else count + cnt
+        for batch in loader:
+            s, c = task.validate_batch(model, [b.to(device) for b in batch])
+            s, c = s.double().cpu(), c.double().cpu()
+            sums = s if sums is None else sums + s
+            counts = c if counts is None else counts + c
     model.train()
-    if loss_sum is None or count is None:
+    if sums is None or counts is None:
         return float("nan"), []
-    by_h = (loss_sum / count.clamp(min=1e-9)).tolist()
-    return float(loss_sum.sum() / count.sum().clamp(min=1e-9)), by_h
+    return task.total(sums, counts)
 
 
-def _write_curves(log_path: Path, png_path: Path) -> None:
+def _write_curves(log_path: Path, png_path: Path, title: str, ylabel: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -164,8 +276,8 @@ def _write_curves(log_path: Path, png_path: Path) -> None:
     if val_rows:
         ax.plot(*zip(*val_rows, strict=True), "o-", label="validation", lw=1.5)
     ax.set_xlabel("step")
-    ax.set_ylabel("masked BCE")
-    ax.set_title(f"LaneOccupancyNet training ({log_path.parent.name})")
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{title} training ({log_path.parent.name})")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -196,15 +308,34 @@ def train(
     seed: int = 0,
     train_config: TrainConfig | None = None,
     progress: bool = True,
+    model: str = "lon",
 ) -> TrainResult:
-    """Train LaneOccupancyNet on a sample dataset (see the module docstring)."""
-    if preset not in PRESETS:
-        raise ConfigError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
-    model_cfg, default_train = PRESETS[preset]
+    """Train LaneOccupancyNet (``model="lon"``) or MTP (``"mtp"``) on a sample dataset.
+
+    See the module docstring for what the run folder holds.
+    """
+    if model not in MODELS:
+        raise ConfigError(f"model must be one of {MODELS}, got {model!r}")
+    presets: dict[str, tuple[Any, TrainConfig]] = PRESETS if model == "lon" else MTP_PRESETS
+    if preset not in presets:
+        raise ConfigError(f"preset must be one of {sorted(presets)}, got {preset!r}")
+    model_cfg, default_train = presets[preset]
     cfg = train_config or default_train
     if steps is not None:
         cfg = replace(cfg, steps=steps)
     manifest = load_manifest(data_dir)
+    moving = float(manifest["config"]["moving_speed_mps"])
+    task: _Task
+    if model == "lon":
+        task = _Task(model_cfg, cfg.stopped_weight, moving)
+    else:
+        if abs(model_cfg.dt_s - FUTURE_DT_S) > 1e-9:
+            raise ConfigError(f"MTP dt_s must be the shards' future step {FUTURE_DT_S}")
+        if model_cfg.horizon_s > max(manifest["config"]["horizons_s"]) + 1e-9:
+            raise ConfigError(f"{data_dir}: futures are shorter than MTP's horizon_s")
+        task = _MTPTask(
+            model_cfg, cfg.stopped_weight, moving, tuple(manifest["config"]["horizons_s"])
+        )
     if manifest["config"]["raster"] != model_cfg.raster:
         raise ConfigError(
             f"{data_dir}: samples have {manifest['config']['raster']!r} rasters, the "
@@ -222,7 +353,7 @@ def train(
     start_step = 0
     payload: dict[str, Any] | None = None
     if resume and latest.exists():
-        payload = read_checkpoint(latest, "lon")
+        payload = read_checkpoint(latest, task.kind)
         normalizer = FeatureNormalizer.from_arrays(
             {k: v.numpy() for k, v in payload["normalizer"].items()}
         )
@@ -232,34 +363,32 @@ def train(
             raise ConfigError(f"{run}: already holds a run; pass --resume or use a new folder")
         normalizer = fit_normalizer(data_dir)
 
-    model = LaneOccupancyNet(model_cfg).to(world.device)
-    model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    net = task.build().to(world.device)
+    net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     optimizer = torch.optim.Adam(
-        model.parameters(), lr=_lr_at(start_step, cfg), weight_decay=cfg.weight_decay
+        net.parameters(), lr=_lr_at(start_step, cfg), weight_decay=cfg.weight_decay
     )
     if payload is not None:
-        load_state(latest, model, payload["state_dict"])
+        load_state(latest, net, payload["state_dict"])
         try:
             optimizer.load_state_dict(payload["extra"]["optimizer"])
         except (KeyError, ValueError) as exc:
             raise CheckpointError(f"{latest}: bad optimizer state ({exc})") from None
         torch.set_rng_state(payload["extra"]["rng"])
         _truncate_log(log_path, start_step)
-    ddp_model: torch.nn.Module = model
+    ddp_model: torch.nn.Module = net
     if world.enabled:
         ddp_model = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[world.local_rank] if world.device.type == "cuda" else None
+            net, device_ids=[world.local_rank] if world.device.type == "cuda" else None
         )
 
-    moving = float(manifest["config"]["moving_speed_mps"])
-    train_set = ShardSamples(shard_paths(data_dir, "train"), normalizer, cfg.stopped_weight, moving)
-    val_shards = shard_paths(data_dir, "val")
-    val_set = (
-        ShardSamples(val_shards, normalizer, cfg.stopped_weight, moving) if val_shards else None
-    )
+    train_shards = list(shard_paths(data_dir, "train", task.unit))
+    train_set = task.dataset(train_shards, normalizer)
+    val_shards = list(shard_paths(data_dir, "val", task.unit))
+    val_set = task.dataset(val_shards, normalizer) if val_shards else None
     remaining = max(0, cfg.steps - start_step)
     sampler = StepBatches(
-        train_set.counts.tolist(),
+        [n for _, n in train_shards],
         cfg.batch_size,
         seed=seed,
         start_step=start_step,
@@ -282,7 +411,8 @@ def train(
         n_val = min(len(val_set), VAL_MAX_SAMPLES)
         val_loader = torch.utils.data.DataLoader(
             torch.utils.data.Subset(
-                val_set, np.linspace(0, len(val_set) - 1, n_val).astype(int).tolist()
+                val_set,
+                np.linspace(0, len(val_set) - 1, n_val).astype(int).tolist(),
             ),
             batch_size=128,
             num_workers=0,
@@ -296,6 +426,7 @@ def train(
             run / "config.json",
             json.dumps(
                 {
+                    "model_kind": task.kind,
                     "preset": preset,
                     "model": asdict(model_cfg),
                     "train": asdict(cfg),
@@ -327,19 +458,16 @@ def train(
             "elapsed_s": elapsed_before + time.perf_counter() - t_start,
             "preset": preset,
         }
-        save_checkpoint(latest, "lon", model, model_cfg, normalizer, extra)
+        save_checkpoint(latest, task.kind, net, model_cfg, normalizer, extra)
 
-    for raster, feats, labels, weight in loader:
+    for batch in loader:
         lr = _lr_at(step, cfg)
         for group in optimizer.param_groups:
             group["lr"] = lr
-        logits = ddp_model(
-            raster.to(world.device, memory_format=torch.channels_last), feats.to(world.device)
-        )
-        loss = masked_bce(logits, labels.to(world.device), weight.to(world.device))
+        loss = task.loss(ddp_model, [b.to(world.device) for b in batch])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
         optimizer.step()
         step += 1
         running += float(loss.detach())
@@ -350,7 +478,7 @@ def train(
         if world.main and (log_now or val_now):
             by_h: list[float] = []
             if val_now and val_loader is not None:
-                val_loss, by_h = _validate(model, val_loader, world.device)
+                val_loss, by_h = _validate(task, net, val_loader, world.device)
             now = time.perf_counter()
             rate = window * cfg.batch_size * world.world_size / max(now - t_window, 1e-9)
             row = {
@@ -375,18 +503,22 @@ def train(
     rate = done_steps * cfg.batch_size * world.world_size / max(time.perf_counter() - t_start, 1e-9)
     if world.main:
         if math.isnan(val_loss) and val_loader is not None:
-            val_loss, _ = _validate(model, val_loader, world.device)
-        _write_curves(log_path, run / "curves.png")
+            val_loss, _ = _validate(task, net, val_loader, world.device)
+        if task.kind == "lon":
+            _write_curves(log_path, run / "curves.png", "LaneOccupancyNet", "masked BCE")
+        else:
+            _write_curves(log_path, run / "curves.png", "MTP", "Gaussian NLL + mode CE")
         card = {
+            "model_kind": task.kind,
             "preset": preset,
             "steps": step,
             "train_config": asdict(cfg),
             "data": str(data_dir),
-            "train_scenes": len(shard_paths(data_dir, "train")),
+            "train_scenes": len(train_shards),
             "val_scenes": len(val_shards),
             "val_loss": val_loss,
             "elapsed_s": round(elapsed, 1),
         }
-        save_checkpoint(run / "model.pt", "lon", model, model_cfg, normalizer, {"card": card})
+        save_checkpoint(run / "model.pt", task.kind, net, model_cfg, normalizer, {"card": card})
     world.close()
     return TrainResult(run, step, val_loss, elapsed, rate)
