@@ -1,6 +1,6 @@
 """The ``lonplan`` command line (also ``python -m lonplan``).
 
-Subcommands: ``demo``, ``data generate|info|coverage|samples``, ``train``,
+Subcommands: ``demo``, ``data generate|info|coverage|samples``, ``train``, ``evaluate``,
 ``plot scene|raster``.
 Each long command shows a progress bar and ends with a summary table; ``--json`` prints
 machine-readable results instead where offered.
@@ -141,6 +141,58 @@ def _cmd_model_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from lonplan.errors import ConfigError
+    from lonplan.evaluation.runner import (
+        METRICS,
+        EvaluationConfig,
+        aggregate,
+        evaluate,
+        parse_shard,
+    )
+    from lonplan.evaluation.summary import summary_table
+    from lonplan.viz.evaluation_plot import save_evaluation_figures
+
+    if args.aggregate is not None:
+        out = Path(args.aggregate)
+        metrics = aggregate(out, num_resamples=args.bootstrap)
+    else:
+        if args.source is None or args.out is None:
+            raise ConfigError("evaluate needs SOURCE and --out DIR (or --aggregate DIR)")
+        out = Path(args.out)
+        config = EvaluationConfig(
+            horizon_s=args.horizon_s,
+            methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()),
+            mc_samples=args.mc_samples,
+            frame_stride_s=args.frame_stride_s,
+            max_frames_per_scene=args.max_frames,
+            model_path=args.model,
+            mtp_model_path=args.mtp_model,
+        )
+        run = evaluate(
+            args.source,
+            out,
+            config,
+            workers=args.workers,
+            shard=parse_shard(args.shard),
+            num_resamples=args.bootstrap,
+        )
+        print(f"scenes: {len(run.computed)} evaluated, {len(run.existing)} already done")
+        if run.metrics is None:
+            print(
+                f"{len(run.missing)} scenes of other shards are still missing; once their "
+                f"parts are in {out / 'parts'}: lonplan evaluate --aggregate {out}"
+            )
+            return 0
+        metrics = run.metrics
+    figures = save_evaluation_figures(out, metrics)
+    print(summary_table(metrics, metrics.get("horizon_s")))
+    print(f"metrics: {out / METRICS}")
+    for path in figures:
+        print(f"figure: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="lonplan", description=__doc__.splitlines()[0])
@@ -211,6 +263,33 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--max-samples", type=int, default=20000)
     rep.add_argument("--out", required=True)
     rep.set_defaults(func=_cmd_model_report)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="the paper's evaluation (Table I, Figures 5-6): resumable, sharded",
+        description="Score predictors on 2D occupancy grids of moving vehicles near the SDV; "
+        "writes OUT/metrics.json, per-scene parts (a killed run resumes) and figures.",
+    )
+    ev.add_argument("source", nargs="?", help="scenes (any source lonplan reads)")
+    ev.add_argument("--out", default=None, help="output folder")
+    ev.add_argument("--horizon-s", type=float, default=9.0)
+    ev.add_argument("--methods", default="lon,mtp,ukf", help="comma list of lon,mtp,ukf,cv,truth")
+    ev.add_argument(
+        "--max-frames", type=int, default=None, help="actor-frames per scene (default: all at 1 Hz)"
+    )
+    ev.add_argument("--frame-stride-s", type=float, default=1.0, help="step between frames")
+    ev.add_argument("--mc-samples", type=int, default=1000, help="Monte Carlo samples N")
+    ev.add_argument("--workers", type=int, default=1, help="processes")
+    ev.add_argument(
+        "--shard", default="0/1", help="I/N: this run takes scenes I, I+N, ... (0-based)"
+    )
+    ev.add_argument("--model", default=None, help="LON checkpoint (default: shipped)")
+    ev.add_argument("--mtp-model", default=None, help="MTP checkpoint (default: shipped)")
+    ev.add_argument("--bootstrap", type=int, default=1000, help="scene-bootstrap resamples")
+    ev.add_argument(
+        "--aggregate", default=None, metavar="DIR", help="only merge the parts in DIR (shards)"
+    )
+    ev.set_defaults(func=_cmd_evaluate)
 
     plot = sub.add_parser("plot", help="figures").add_subparsers(dest="plot_command", required=True)
     scene = plot.add_parser("scene", help="map, actors, candidate paths and labelled cells")
