@@ -19,7 +19,10 @@ from lonplan.labels import occupancy_labels
 from lonplan.map import Lane, LaneKind, LaneMap
 from lonplan.paths import LanePath, candidate_paths
 from lonplan.predictors import PathOccupancy, TrajectoryMixture
+from lonplan.predictors.path_occupancy import ActorState
 from lonplan.scene import ActorKind, Scene, Track
+from lonplan.search import ActorPath, most_likely_paths
+from lonplan.timing import TimedTrajectory
 
 __version__ = "0.1.0"
 
@@ -38,6 +41,8 @@ __all__ = [
     "HORIZONS_S",
     "PATHS_PAPER",
     "ActorKind",
+    "ActorPath",
+    "ActorState",
     "CheckpointError",
     "ConfigError",
     "DataFormatError",
@@ -53,6 +58,7 @@ __all__ = [
     "Scene",
     "SceneError",
     "SceneWarning",
+    "TimedTrajectory",
     "Track",
     "TrajectoryMixture",
     "candidate_paths",
@@ -60,6 +66,7 @@ __all__ = [
     "iter_scenes",
     "load_model",
     "load_scenes",
+    "most_likely_paths",
     "occupancy_labels",
     "predict",
     "predict_all",

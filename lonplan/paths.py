@@ -63,6 +63,8 @@ class LanePath:
             share the lane sequence up to the cell's end.
         length_m: arc length of the path (<= K * cell_length_m; shorter at a dead end).
         cell_length_m: arc length of one cell.
+        station_speed_limit_mps: (S,) speed limit of the lane each station lies on, NaN where
+            the map has none (left out: NaN everywhere).
     """
 
     lane_ids: tuple[str, ...]
@@ -78,10 +80,14 @@ class LanePath:
     cell_keys: IntArray = field(repr=False)
     length_m: float
     cell_length_m: float
+    station_speed_limit_mps: FloatArray = field(default_factory=lambda: np.empty(0), repr=False)
 
     def __post_init__(self) -> None:
         s = len(self.stations_s_m)
         k = len(self.cell_valid)
+        if np.size(self.station_speed_limit_mps) == 0 and s > 0:
+            # frozen: the default (no limit known) is filled in once, here
+            object.__setattr__(self, "station_speed_limit_mps", np.full(s, np.nan))
         checks = {
             "centerline_m": (self.centerline_m.shape, (s, 2)),
             "left_boundary_m": (self.left_boundary_m.shape, (s, 2)),
@@ -89,6 +95,7 @@ class LanePath:
             "station_lane_index": (self.station_lane_index.shape, (s,)),
             "cell_polygons": (self.cell_polygons.shape, (k,)),
             "cell_keys": (self.cell_keys.shape, (k,)),
+            "station_speed_limit_mps": (np.shape(self.station_speed_limit_mps), (s,)),
         }
         for name, (got, want) in checks.items():
             if got != want:
@@ -283,9 +290,22 @@ def _build_paths(
                 cell_keys=keys,
                 length_m=length,
                 cell_length_m=config.cell_length_m,
+                station_speed_limit_mps=_speed_limits(lane_map, seq, lane_index),
             )
         )
     return paths
+
+
+def _speed_limits(lane_map: LaneMap, seq: tuple[int, ...], lane_index: IntArray) -> FloatArray:
+    """(S,) speed limit of the lane under each station, NaN where the map has none."""
+    limits = np.array(
+        [
+            np.nan if (v := lane_map.lanes[lane_map.lane_ids[i]].speed_limit_mps) is None else v
+            for i in seq
+        ],
+        dtype=np.float64,
+    )
+    return limits[lane_index]
 
 
 def _concatenate(

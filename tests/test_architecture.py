@@ -28,7 +28,7 @@ STAGES: dict[str, int] = {
     "grid": 6,
     "evaluation": 7,
     "search": 7,
-    "timing": 8,
+    "timing": 7,  # search imports it: ActorPath.timed (same stage as search)
     "costmap": 9,
     "planning": 10,
     "sim": 11,

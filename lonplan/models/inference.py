@@ -29,7 +29,7 @@ from lonplan.geometry import FloatArray
 from lonplan.models.checkpoint import config_from_dict, load_state, normalizer_from, read_checkpoint
 from lonplan.models.lon import LaneOccupancyNet
 from lonplan.paths import LanePath, candidate_paths
-from lonplan.predictors.path_occupancy import PathOccupancy
+from lonplan.predictors.path_occupancy import ActorState, PathOccupancy, actor_state
 from lonplan.raster import StaticMapRaster, composite_path, path_mask, render_scene
 from lonplan.scene import ActorKind, Scene
 
@@ -154,7 +154,9 @@ def predict_all(
     for actor_id, paths in all_paths.items():
         p = p_all[row : row + len(paths)]
         row += len(paths)
-        out[actor_id] = _occupancy(actor_id, t, horizon_s, paths, p, model.horizons_s, r)
+        out[actor_id] = _occupancy(
+            actor_id, t, horizon_s, paths, p, model.horizons_s, r, actor_state(scene, actor_id, t)
+        )
     return out
 
 
@@ -184,6 +186,7 @@ def predict(
         model.horizons_s,
         empty.astype(np.int64),
         empty.astype(bool),
+        state=actor_state(scene, actor_id, t),
     )
 
 
@@ -195,6 +198,7 @@ def _occupancy(
     p: FloatArray,
     horizons_s: tuple[float, ...],
     r: int,
+    state: ActorState,
 ) -> PathOccupancy:
     keys = np.stack([path.cell_keys for path in paths])
     valid = np.stack([path.cell_valid for path in paths])
@@ -216,4 +220,5 @@ def _occupancy(
         horizons_s=horizons_s,
         cell_keys=keys,
         cell_valid=valid,
+        state=state,
     )

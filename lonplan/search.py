@@ -1,0 +1,450 @@
+"""Most likely paths of an actor from its path occupancy (DESIGN section 9).
+
+A heuristic reading of a *spatial* prediction. LaneOccupancyNet says, per lane cell, how
+likely the actor occupies it at some time within the horizon; it says neither when, nor
+which branch the actor takes. This module reads that as a tree of branches and a reach per
+branch. It is not a learned path or timing model; evaluate it (minADE/minFDE of the timed
+paths, calibration of the branch probabilities) before trusting its numbers.
+
+The reading:
+
+1. The tree. Nodes are the actor's unique cells (``cell_keys``: paths share a cell up to
+   the point where their lane sequences differ), edges join consecutive cells of a path
+   (``networkx.DiGraph``), and a virtual source joins the roots: the first cells of the
+   distinct start lanes. A start lane next to the actor's own (a lane change in progress)
+   is one more root; there are no lateral edges, so the graph is a tree.
+2. "Occupied within H" is read as "reached": along every path, p becomes its running
+   minimum (a cell cannot be reached without the cells before it). :class:`BranchTree`
+   reports how many unique cells that lowered.
+3. Shares. At a fork (and among the roots), branch b gets q_b = p_b / sum of its siblings'
+   p_b, where p_b is the p of b's first cell that overlaps its siblings' cells by less than
+   10 % of its area (diverging lanes overlap near the split, so the cells right after a
+   fork say nothing about the choice). Overlaps are areas of shapely intersections, one
+   vectorized call per branch (pairs from an STRtree; exact unions only where a cell meets
+   several siblings' cells). Siblings whose p_b are all 0 share equally.
+4. A path's probability is the product of the shares along it; the leaves' probabilities
+   sum to 1. The k most probable leaves come from Dijkstra on -log q from the virtual
+   source (``networkx.single_source_dijkstra``); leaves of probability 0 are left out.
+5. Reach. Given the path, the probability of reaching cell k is p_k / Q_k, where Q_k is
+   the product of the shares of the branches the path has entered by cell k (a branch
+   counts from its first non-overlapping cell on). The reach is the last cell where that
+   is >= 0.5; the late and early reaches use 0.8 (nearer) and 0.2 (farther). Choice: the
+   design's p_k / p_b, with p_b the p of the branch's first cell, equals this where the
+   actor surely reaches the fork; where it does not (a fork near the edge of the horizon),
+   dividing by p_b would condition on reaching the fork and push every reach past it.
+6. The reach cell holds the front bumper: the center's target is
+   ``cell_length (k + 0.5) - length / 2`` metres along the path, never behind the current
+   position (0) nor past the path's end.
+
+Shapes: P paths, K cells per path, N cells along one path (its valid ones), S stations.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+import numpy.typing as npt
+import shapely
+
+from lonplan.config import TIMING_DEFAULT, TimingConfig
+from lonplan.errors import ConfigError, SceneError
+from lonplan.geometry import FloatArray
+from lonplan.paths import LanePath
+from lonplan.predictors.path_occupancy import ActorState, PathOccupancy
+from lonplan.scene import ActorKind
+from lonplan.timing import TimedTrajectory, time_along
+
+SOURCE = -1
+"""The virtual source node of every :class:`BranchTree` (cell keys are >= 0)."""
+OVERLAP_SHARE = 0.1
+"""A branch's cell "overlaps its siblings" when this share of its area or more does."""
+REACH_LEVEL = 0.5
+LATE_LEVEL = 0.8
+EARLY_LEVEL = 0.2
+
+IntArray = npt.NDArray[np.int64]
+_DEFAULT_LENGTH_M = ActorKind.VEHICLE.default_size_m[0]
+
+
+@dataclass(frozen=True, eq=False)
+class BranchTree:
+    """The branch tree of one actor's path occupancy.
+
+    Attributes:
+        actor_id: the actor.
+        graph: ``networkx.DiGraph`` over ``SOURCE`` and the unique valid cell keys. Node
+            attributes: ``depth`` (cell index), ``p`` (after the running minimum),
+            ``p_raw``; edge attribute ``weight`` = -log q for the first edge of a branch
+            (inf where q = 0), 0 elsewhere.
+        roots: first cells of the distinct start lanes.
+        leaves: cells without successors.
+        share: branch start (a root or a fork's child) -> its share q_b.
+        branch_depth: branch start -> index of its first cell overlapping its siblings'
+            by < 10 % (where the share is read, and from where Q_k counts it).
+        running_min_changed: unique cells whose p the running minimum lowered.
+        num_cells: unique valid cells.
+    """
+
+    actor_id: str
+    graph: nx.DiGraph = field(repr=False)
+    roots: tuple[int, ...]
+    leaves: tuple[int, ...]
+    share: dict[int, float] = field(repr=False)
+    branch_depth: dict[int, int] = field(repr=False)
+    running_min_changed: int
+    num_cells: int
+
+    @property
+    def running_min_changed_share(self) -> float:
+        """Share of the unique cells whose p the running minimum lowered (0 if none)."""
+        return self.running_min_changed / self.num_cells if self.num_cells else 0.0
+
+    def leaf_probabilities(self) -> dict[int, float]:
+        """Leaf -> product of the shares from the source (they sum to 1)."""
+        dist = nx.single_source_dijkstra_path_length(self.graph, SOURCE, weight="weight")
+        return {leaf: math.exp(-dist[leaf]) for leaf in self.leaves}
+
+
+@dataclass(frozen=True, eq=False)
+class ActorPath:
+    """One of an actor's most likely paths: its probability, reach and geometry.
+
+    Attributes:
+        actor_id / t_index: the actor-frame.
+        horizon_s: the prediction's horizon (the reach is where the actor is then).
+        probability: product of the branch shares along the path.
+        path_indices: indices into the prediction's ``paths`` of the candidate paths that end
+            in this leaf (the first one gives the geometry).
+        cell_keys: (N,) the path's valid cells.
+        p: (N,) their probabilities after the running minimum.
+        p_given_path: (N,) p / Q: the probability of reaching each cell given the path.
+        running_min_changed: cells of this path whose p the running minimum lowered.
+        reach_cell / reach_late_cell / reach_early_cell: last cell where ``p_given_path``
+            >= 0.5 / 0.8 / 0.2 (0 where none is).
+        reach_s_m / reach_late_s_m / reach_early_s_m: the actor center's target arc length
+            for those cells (front bumper in the cell's middle), in [0, path length].
+        lane_ids: the lanes of the path.
+        centerline_m: (S,2) path centerline; stations_s_m: (S,) its arc length (0 at the
+            actor's projection); station_speed_limit_mps: (S,) lane speed limits (NaN: none).
+        cell_length_m: arc length of one cell.
+        state: the actor's state (None where the prediction has none; then the reach's
+            front-bumper correction uses the default vehicle length, and ``timed`` fails).
+    """
+
+    actor_id: str
+    t_index: int
+    horizon_s: float
+    probability: float
+    path_indices: tuple[int, ...]
+    cell_keys: IntArray = field(repr=False)
+    p: FloatArray = field(repr=False)
+    p_given_path: FloatArray = field(repr=False)
+    running_min_changed: int
+    reach_cell: int
+    reach_late_cell: int
+    reach_early_cell: int
+    reach_s_m: float
+    reach_late_s_m: float
+    reach_early_s_m: float
+    lane_ids: tuple[str, ...]
+    centerline_m: FloatArray = field(repr=False)
+    stations_s_m: FloatArray = field(repr=False)
+    station_speed_limit_mps: FloatArray = field(repr=False)
+    cell_length_m: float
+    state: ActorState | None = field(default=None, repr=False)
+
+    def timed(
+        self,
+        horizon_s: float | None = None,
+        dt_s: float = 0.1,
+        config: TimingConfig = TIMING_DEFAULT,
+    ) -> TimedTrajectory:
+        """Time the path with ruckig (:func:`lonplan.timing.time_along`).
+
+        The center is at ``reach_s_m`` at the prediction's horizon; ``early`` / ``late``
+        reach ``reach_early_s_m`` / ``reach_late_s_m`` then.
+
+        Args:
+            horizon_s: last sample time (None: the prediction's horizon). Another horizon
+                still puts the reach at the prediction's horizon; past it the final speed
+                is held.
+            dt_s: sample spacing.
+            config: limits by actor kind.
+
+        Raises:
+            SceneError: the path has no actor state.
+        """
+        if self.state is None:
+            raise SceneError(
+                f"actor {self.actor_id!r}: the prediction carries no ActorState, so its "
+                "paths cannot be timed (PathOccupancy.state is None)"
+            )
+        return time_along(
+            self.centerline_m,
+            self.stations_s_m,
+            self.state,
+            self.reach_s_m,
+            self.horizon_s if horizon_s is None else horizon_s,
+            early_s_m=self.reach_early_s_m,
+            late_s_m=self.reach_late_s_m,
+            speed_limit_mps=self.station_speed_limit_mps,
+            reach_time_s=self.horizon_s,
+            probability=self.probability,
+            actor_id=self.actor_id,
+            dt_s=dt_s,
+            config=config,
+        )
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """The actor's unique valid cells, indexed 0..U-1, and each path's row of indices."""
+
+    keys: IntArray  # (U,) cell key of each unique cell
+    depth: IntArray  # (U,)
+    p: FloatArray  # (U,) after the running minimum
+    p_raw: FloatArray  # (U,)
+    polygons: npt.NDArray[np.object_]  # (U,)
+    rows: list[IntArray]  # per path: unique indices of its valid cells, in order
+    index: IntArray  # (P, K) unique index of each path's cell, -1 where invalid
+
+
+def _cells(actor: PathOccupancy) -> tuple[_Cells, FloatArray]:
+    valid = actor.cell_valid
+    count = valid.sum(axis=1)
+    prefix = np.arange(valid.shape[1])[None, :] < count[:, None]
+    if not np.array_equal(valid, prefix):
+        raise SceneError(f"actor {actor.actor_id!r}: cell_valid must be a prefix of each path")
+    p_rm = np.minimum.accumulate(np.where(valid, actor.p, 0.0), axis=1)
+    keys_flat = actor.cell_keys[valid]
+    uniq, first, inverse = np.unique(keys_flat, return_index=True, return_inverse=True)
+    path_of = np.repeat(np.arange(len(count)), count)
+    depth_of = np.concatenate([np.arange(c) for c in count]) if len(count) else np.zeros(0, int)
+    polygons = np.array(
+        [
+            actor.paths[i].cell_polygons[k]
+            for i, k in zip(path_of[first], depth_of[first], strict=True)
+        ],
+        dtype=object,
+    )
+    rows = np.split(inverse.astype(np.int64), np.cumsum(count)[:-1])
+    index = np.full(valid.shape, -1, dtype=np.int64)
+    index[valid] = inverse
+    cells = _Cells(
+        keys=uniq.astype(np.int64),
+        depth=depth_of[first].astype(np.int64),
+        p=p_rm[valid][first],
+        p_raw=actor.p[valid][first],
+        polygons=polygons,
+        rows=rows,
+        index=index,
+    )
+    return cells, p_rm
+
+
+def _overlap_shares(
+    polygons: npt.NDArray[np.object_], tree: shapely.STRtree, mine: IntArray, others: IntArray
+) -> FloatArray:
+    """Share of each of ``mine``'s cell areas covered by the union of ``others``' cells."""
+    out = np.zeros(len(mine))
+    if len(mine) == 0 or len(others) == 0:
+        return out
+    pair_mine, pair_other = tree.query(polygons[mine], predicate="intersects")
+    keep = np.isin(pair_other, others)
+    pair_mine, pair_other = pair_mine[keep], pair_other[keep]
+    if len(pair_mine) == 0:
+        return out
+    areas = shapely.area(polygons[mine])
+    partners = np.bincount(pair_mine, minlength=len(mine))
+    single = partners[pair_mine] == 1
+    inter = shapely.area(
+        shapely.intersection(polygons[mine][pair_mine[single]], polygons[pair_other[single]])
+    )
+    np.add.at(out, pair_mine[single], inter)
+    for m in np.flatnonzero(partners > 1):  # exact union where a cell meets several
+        union = shapely.union_all(polygons[pair_other[pair_mine == m]])
+        out[m] = shapely.area(shapely.intersection(polygons[mine][m], union))
+    return out / np.maximum(areas, 1e-12)
+
+
+def branch_tree(actor: PathOccupancy) -> BranchTree:
+    """The branch tree of an actor's path occupancy (steps 1-4 of the module docstring).
+
+    Raises:
+        SceneError: ``cell_valid`` is not a prefix of some path, or the cell keys do not
+            form a tree (a cell with two predecessors).
+    """
+    return _branch_tree(actor)[0]
+
+
+def _subtree(cells: _Cells, u: int) -> IntArray:
+    """Unique indices of the cells at and after cell ``u`` on the paths through it."""
+    d = int(cells.depth[u])
+    below = cells.index[cells.index[:, d] == u, d:]
+    return np.unique(below[below >= 0])
+
+
+def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
+    cells, p_rm = _cells(actor)
+    graph = nx.DiGraph()
+    graph.add_node(SOURCE, depth=-1, p=1.0, p_raw=1.0)
+    for u in range(len(cells.keys)):
+        graph.add_node(
+            int(cells.keys[u]), depth=int(cells.depth[u]), p=cells.p[u], p_raw=cells.p_raw[u]
+        )
+    parent: dict[int, int] = {}
+    for row in cells.rows:
+        chain = [SOURCE, *cells.keys[row].tolist()]
+        for a, b in itertools.pairwise(chain):
+            if parent.setdefault(b, a) != a:
+                raise SceneError(
+                    f"actor {actor.actor_id!r}: cell {b} follows both {parent[b]} and {a}"
+                )
+            graph.add_edge(a, b, weight=0.0)
+    index_of = {int(k): u for u, k in enumerate(cells.keys)}
+    tree = shapely.STRtree(cells.polygons) if len(cells.polygons) else None
+    share: dict[int, float] = {}
+    branch_depth: dict[int, int] = {}
+    for node in list(graph.nodes):
+        children = sorted(graph.successors(node))
+        if not children:
+            continue
+        if len(children) == 1:
+            if node == SOURCE:
+                share[children[0]] = 1.0
+                branch_depth[children[0]] = 0
+            continue
+        p_b = []
+        below = {c: _subtree(cells, index_of[c]) for c in children}
+        for child in children:
+            mine = below[child]
+            others = np.concatenate([below[c] for c in children if c != child])
+            assert tree is not None
+            covered = _overlap_shares(cells.polygons, tree, mine, others)
+            free = mine[covered < OVERLAP_SHARE]
+            if len(free):
+                d = int(cells.depth[free].min())
+                at = free[cells.depth[free] == d]
+                p_b.append(float(cells.p[at].max()))
+            else:  # the branch never leaves its siblings' cells: read it at its first cell
+                d = int(cells.depth[index_of[child]])
+                p_b.append(float(cells.p[index_of[child]]))
+            branch_depth[child] = d
+        total = sum(p_b)
+        for child, pb in zip(children, p_b, strict=True):
+            q = pb / total if total > 0 else 1.0 / len(children)
+            share[child] = q
+            graph.edges[node, child]["weight"] = -math.log(q) if q > 0 else math.inf
+    roots = tuple(sorted(graph.successors(SOURCE)))
+    leaves = tuple(n for n in graph.nodes if n != SOURCE and graph.out_degree(n) == 0)
+    changed = int((cells.p_raw - cells.p > 1e-12).sum())
+    result = BranchTree(
+        actor_id=actor.actor_id,
+        graph=graph,
+        roots=roots,
+        leaves=leaves,
+        share=share,
+        branch_depth=branch_depth,
+        running_min_changed=changed,
+        num_cells=len(cells.keys),
+    )
+    return result, cells, p_rm
+
+
+def _last_at_least(values: FloatArray, level: float) -> int:
+    hits = np.flatnonzero(values >= level - 1e-12)
+    return int(hits[-1]) if len(hits) else 0
+
+
+def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
+    """The actor's ``k`` most probable paths, most probable first (a heuristic reading).
+
+    Reads the spatial occupancy prediction (per cell: occupied at some time within the
+    horizon) as branch choices and reaches, as the module docstring describes: running
+    minimum along each path, branch shares at forks from the first non-overlapping cells,
+    path probability = product of shares, the k best leaves by Dijkstra on -log q, reaches
+    at 0.5 (nominal), 0.8 (late) and 0.2 (early) of the probability given the path. It is
+    not a temporal prediction; the timing (:meth:`ActorPath.timed`) is a further model.
+
+    Args:
+        actor: one actor's :class:`PathOccupancy` (``predict``'s output).
+        k: how many paths at most (fewer where the tree has fewer leaves of probability
+            > 0).
+
+    Returns:
+        Up to ``k`` :class:`ActorPath`, by decreasing probability (ties: by path index);
+        their probabilities sum to at most 1. Empty for an actor without valid cells.
+
+    Raises:
+        ConfigError: ``k`` < 1.
+        SceneError: malformed cells (see :func:`branch_tree`).
+    """
+    if k < 1:
+        raise ConfigError(f"k must be >= 1, got {k}")
+    tree, cells, p_rm = _branch_tree(actor)
+    if not tree.leaves:
+        return []
+    dist, route = nx.single_source_dijkstra(tree.graph, SOURCE, weight="weight")
+    length_m = actor.state.length_m if actor.state is not None else _DEFAULT_LENGTH_M
+    end_of: dict[int, list[int]] = {}
+    for i, row in enumerate(cells.rows):
+        if len(row):
+            end_of.setdefault(int(cells.keys[row[-1]]), []).append(i)
+    ranked = sorted(
+        (leaf for leaf in tree.leaves if math.isfinite(dist[leaf])),
+        key=lambda leaf: (dist[leaf], end_of.get(leaf, [len(cells.rows)])[0]),
+    )
+    out = []
+    for leaf in ranked[:k]:
+        indices = tuple(end_of[leaf])
+        i = indices[0]
+        path = actor.paths[i]
+        keys = np.asarray(route[leaf][1:], dtype=np.int64)
+        n = len(keys)
+        p = p_rm[i, :n]
+        q = np.ones(n)
+        for node in keys.tolist():
+            if node in tree.share:
+                q[tree.branch_depth[node] :] *= tree.share[node]
+        given = p / np.maximum(q, 1e-300)
+        reach = {lvl: _last_at_least(given, lvl) for lvl in (REACH_LEVEL, LATE_LEVEL, EARLY_LEVEL)}
+        target = {lvl: _center_s(path, cell, length_m) for lvl, cell in reach.items()}
+        out.append(
+            ActorPath(
+                actor_id=actor.actor_id,
+                t_index=actor.t_index,
+                horizon_s=actor.horizon_s,
+                probability=min(1.0, math.exp(-dist[leaf])),
+                path_indices=indices,
+                cell_keys=keys,
+                p=p.copy(),
+                p_given_path=given,
+                running_min_changed=int((actor.p[i, :n] - p > 1e-12).sum()),
+                reach_cell=reach[REACH_LEVEL],
+                reach_late_cell=reach[LATE_LEVEL],
+                reach_early_cell=reach[EARLY_LEVEL],
+                reach_s_m=target[REACH_LEVEL],
+                reach_late_s_m=target[LATE_LEVEL],
+                reach_early_s_m=target[EARLY_LEVEL],
+                lane_ids=path.lane_ids,
+                centerline_m=path.centerline_m,
+                stations_s_m=path.stations_s_m,
+                station_speed_limit_mps=path.station_speed_limit_mps,
+                cell_length_m=path.cell_length_m,
+                state=actor.state,
+            )
+        )
+    return out
+
+
+def _center_s(path: LanePath, cell: int, length_m: float) -> float:
+    """Center arc length with the front bumper in the middle of ``cell``, in [0, length]."""
+    front = path.cell_length_m * (cell + 0.5)
+    return float(min(max(front - length_m / 2.0, 0.0), path.length_m))
+
+
+__all__ = ["ActorPath", "BranchTree", "branch_tree", "most_likely_paths"]
