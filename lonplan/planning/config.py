@@ -1,0 +1,326 @@
+"""Frozen configuration of the ego planner (DESIGN section 10), with named presets.
+
+One dataclass per part: :class:`SolverConfig` (OSQP settings), :class:`PathQPConfig`
+(lateral piecewise-jerk QP over arc length), :class:`SpeedQPConfig` (longitudinal
+piecewise-jerk QP over time), :class:`VehicleLimits` (what the ego can and may do) and
+:class:`PlanConfig`, which holds one of each plus the rules that connect them.
+
+Presets: ``PLAN_DEFAULT`` (urban driving at up to 20 m/s), ``PLAN_CAUTIOUS`` (longer
+headway, every predicted path with p >= 0.1 hard), and ``SOLVER_TIGHT`` (eps 1e-6,
+polishing on), which the tests use to compare the OSQP problems against their cvxpy
+references.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from lonplan.errors import ConfigError
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def _positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        _require(math.isfinite(value) and value > 0, f"{owner}.{name} must be > 0, got {value!r}")
+
+
+def _non_negative(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        _require(math.isfinite(value) and value >= 0, f"{owner}.{name} must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """OSQP settings shared by both QPs.
+
+    Attributes:
+        eps_abs / eps_rel: absolute and relative tolerances.
+        max_iter: iteration cap per solve.
+        polish: refine the ADMM solution by solving the active set's linear system.
+        time_limit_s: wall-clock cap per solve (0 = none).
+        adaptive_rho: let OSQP adapt its step size.
+        rho: initial ADMM step size.
+        scaling: Ruiz equilibration iterations. Off by default: on the path QP (weights
+            from 1 to 8000 / ds^2) equilibration doubled the iterations in our tests
+            (``tests/planning``, ``benchmarks/planning_bench.py``).
+    """
+
+    eps_abs: float = 1e-4
+    eps_rel: float = 1e-4
+    max_iter: int = 8000
+    polish: bool = True
+    time_limit_s: float = 0.0
+    adaptive_rho: bool = True
+    rho: float = 1.0
+    scaling: int = 0
+
+    def __post_init__(self) -> None:
+        _positive("SolverConfig", eps_abs=self.eps_abs, eps_rel=self.eps_rel, rho=self.rho)
+        _require(self.scaling >= 0, f"SolverConfig.scaling must be >= 0, got {self.scaling}")
+        _non_negative("SolverConfig", time_limit_s=self.time_limit_s)
+        _require(self.max_iter >= 1, f"SolverConfig.max_iter must be >= 1, got {self.max_iter}")
+
+    def osqp_settings(self) -> dict[str, float | int | bool]:
+        """Keyword arguments for ``osqp.OSQP.setup``."""
+        settings: dict[str, float | int | bool] = {
+            "eps_abs": self.eps_abs,
+            "eps_rel": self.eps_rel,
+            "max_iter": self.max_iter,
+            "polish": self.polish,
+            "adaptive_rho": self.adaptive_rho,
+            "rho": self.rho,
+            "scaling": self.scaling,
+            "warm_starting": True,
+            "verbose": False,
+        }
+        if self.time_limit_s > 0:  # OSQP rejects 0; leaving it out means no limit
+            settings["time_limit"] = self.time_limit_s
+        return settings
+
+
+SOLVER_DEFAULT = SolverConfig()
+SOLVER_TIGHT = SolverConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=50_000, polish=True)
+"""Tight tolerances: what the cvxpy agreement tests solve at."""
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """What the ego may do: speeds, accelerations, jerks and curvature.
+
+    Attributes:
+        v_max_mps: hard speed cap.
+        a_min_mps2 / a_max_mps2: longitudinal acceleration range (a_min < 0 is the hardest
+            braking the planner's QP may ask for).
+        jerk_min_mps3 / jerk_max_mps3: longitudinal jerk range.
+        a_lat_max_mps2: hard lateral acceleration (speed cap v <= sqrt(a_lat / |kappa|)).
+        a_lat_comfort_mps2: lateral acceleration the speed reference keeps to.
+        kappa_max_1pm: largest curvature the vehicle can drive (1 / minimum turning radius).
+        dkappa_max_1pm2: largest rate of curvature along arc length.
+        stop_decel_mps2: deceleration of the comfortable stop (positive number).
+        emergency_decel_mps2: deceleration the stop may use when a known stop line needs it
+            (positive number, at most -a_min_mps2).
+    """
+
+    v_max_mps: float = 20.0
+    a_min_mps2: float = -6.0
+    a_max_mps2: float = 2.5
+    jerk_min_mps3: float = -8.0
+    jerk_max_mps3: float = 6.0
+    a_lat_max_mps2: float = 4.0
+    a_lat_comfort_mps2: float = 2.0
+    kappa_max_1pm: float = 0.2
+    dkappa_max_1pm2: float = 0.1
+    stop_decel_mps2: float = 3.0
+    emergency_decel_mps2: float = 6.0
+
+    def __post_init__(self) -> None:
+        owner = "VehicleLimits"
+        _positive(
+            owner,
+            v_max_mps=self.v_max_mps,
+            a_max_mps2=self.a_max_mps2,
+            jerk_max_mps3=self.jerk_max_mps3,
+            a_lat_max_mps2=self.a_lat_max_mps2,
+            a_lat_comfort_mps2=self.a_lat_comfort_mps2,
+            kappa_max_1pm=self.kappa_max_1pm,
+            dkappa_max_1pm2=self.dkappa_max_1pm2,
+            stop_decel_mps2=self.stop_decel_mps2,
+            emergency_decel_mps2=self.emergency_decel_mps2,
+        )
+        _require(self.a_min_mps2 < 0, f"{owner}.a_min_mps2 must be < 0, got {self.a_min_mps2}")
+        _require(
+            self.jerk_min_mps3 < 0, f"{owner}.jerk_min_mps3 must be < 0, got {self.jerk_min_mps3}"
+        )
+        _require(
+            self.stop_decel_mps2 <= self.emergency_decel_mps2 <= -self.a_min_mps2,
+            f"{owner}: need stop_decel_mps2 ({self.stop_decel_mps2}) <= emergency_decel_mps2 "
+            f"({self.emergency_decel_mps2}) <= -a_min_mps2 ({-self.a_min_mps2})",
+        )
+
+
+@dataclass(frozen=True)
+class PathQPConfig:
+    """The lateral QP: piecewise jerk in l(s) over arc length (DESIGN section 10).
+
+    Cost per knot ``w_l l^2 + w_dl l'^2 + w_ddl l''^2 + w_dddl ((l''_{i+1} - l''_i)/ds)^2
+    + w_ref (l - l_ref)^2`` plus the occupancy term ``w_occupancy p(s, l)`` linearized
+    around the previous iterate (with the proximal term ``w_prox (l - l_prev)^2``).
+
+    Attributes:
+        ds_m: knot spacing along the reference (0.5 m).
+        length_m: path length ahead of the ego (fixed, so that the QP keeps its sparsity).
+        w_l / w_dl / w_ddl / w_dddl: weights of offset, slope, curvature, curvature rate.
+        w_ref: pull towards ``l_ref`` (the middle of the free corridor where an obstacle
+            moves it off the reference, else 0).
+        w_occupancy: weight of the occupancy layer's p (per knot, dimensionless p).
+        w_prox: proximal weight of the linearized occupancy iterations.
+        occupancy_iterations: solves with the occupancy term relinearized (warm started).
+        occupancy_probe_m: lateral step of the finite differences on the occupancy layer.
+        lateral_margin_m: clearance kept from lane edges and static obstacles.
+        static_speed_mps: actors slower than this are static: hard lateral bounds.
+    """
+
+    ds_m: float = 0.5
+    length_m: float = 160.0
+    w_l: float = 1.0
+    w_dl: float = 50.0
+    w_ddl: float = 500.0
+    w_dddl: float = 2000.0
+    w_ref: float = 1.0
+    w_occupancy: float = 2.0
+    w_prox: float = 1.0
+    occupancy_iterations: int = 3
+    occupancy_probe_m: float = 0.5
+    lateral_margin_m: float = 0.3
+    static_speed_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        owner = "PathQPConfig"
+        _positive(owner, ds_m=self.ds_m, length_m=self.length_m)
+        _positive(owner, occupancy_probe_m=self.occupancy_probe_m)
+        _non_negative(
+            owner,
+            w_l=self.w_l,
+            w_dl=self.w_dl,
+            w_ddl=self.w_ddl,
+            w_dddl=self.w_dddl,
+            w_ref=self.w_ref,
+            w_occupancy=self.w_occupancy,
+            w_prox=self.w_prox,
+            lateral_margin_m=self.lateral_margin_m,
+            static_speed_mps=self.static_speed_mps,
+        )
+        _require(self.w_l + self.w_ref > 0, f"{owner}: w_l + w_ref must be > 0")
+        _require(
+            self.length_m / self.ds_m >= 4,
+            f"{owner}: length_m / ds_m must give at least 4 knots, got {self.length_m / self.ds_m}",
+        )
+        _require(
+            self.occupancy_iterations >= 1,
+            f"{owner}.occupancy_iterations must be >= 1, got {self.occupancy_iterations}",
+        )
+
+    @property
+    def num_knots(self) -> int:
+        """Knots of the path QP, the ego's own included."""
+        return round(self.length_m / self.ds_m) + 1
+
+
+@dataclass(frozen=True)
+class SpeedQPConfig:
+    """The longitudinal QP: piecewise jerk in s(t) over time (DESIGN section 10).
+
+    Cost per step ``w_v (v - v_ref)^2 + w_a a^2 + w_jerk jerk^2`` plus slack penalties
+    ``p (w_slack sigma^2 + w_slack_linear sigma)`` on the soft s-bounds.
+
+    Attributes:
+        dt_s / horizon_s: step and horizon (0.1 s, 8 s).
+        v_cruise_mps: desired speed where the map has no limit.
+        w_v / w_a / w_jerk: weights of speed tracking, acceleration, jerk.
+        w_slack / w_slack_linear: quadratic and linear (exact-penalty) slack weights.
+        p_hard: timed trajectories with probability >= p_hard are hard constraints.
+        p_ignore: trajectories below this probability are dropped.
+        min_gap_m: bumper-to-bumper gap kept (hard) to an actor the ego yields to or
+            overtakes.
+        headway_s: time headway of the following distance (soft).
+        stop_gap_m: gap kept to a stop fence (a blocking static obstacle).
+        corridor_margin_m: an actor's footprint conflicts with the ego where it comes
+            within the ego's half width plus this of the ego's path.
+        relax_weight: slack weight (times w_slack) of the hard constraints when the
+            speed QP is re-solved relaxed.
+    """
+
+    dt_s: float = 0.1
+    horizon_s: float = 8.0
+    v_cruise_mps: float = 13.9
+    w_v: float = 1.0
+    w_a: float = 1.0
+    w_jerk: float = 0.5
+    w_slack: float = 200.0
+    w_slack_linear: float = 1000.0
+    p_hard: float = 0.3
+    p_ignore: float = 0.02
+    min_gap_m: float = 2.0
+    headway_s: float = 1.2
+    stop_gap_m: float = 3.0
+    corridor_margin_m: float = 0.3
+    relax_weight: float = 10.0
+
+    def __post_init__(self) -> None:
+        owner = "SpeedQPConfig"
+        _positive(owner, dt_s=self.dt_s, horizon_s=self.horizon_s, v_cruise_mps=self.v_cruise_mps)
+        _non_negative(
+            owner,
+            w_v=self.w_v,
+            w_a=self.w_a,
+            w_jerk=self.w_jerk,
+            w_slack=self.w_slack,
+            w_slack_linear=self.w_slack_linear,
+            min_gap_m=self.min_gap_m,
+            headway_s=self.headway_s,
+            stop_gap_m=self.stop_gap_m,
+            corridor_margin_m=self.corridor_margin_m,
+            relax_weight=self.relax_weight,
+        )
+        _require(self.w_v + self.w_a > 0, f"{owner}: w_v + w_a must be > 0")
+        _require(self.w_slack > 0, f"{owner}.w_slack must be > 0, got {self.w_slack}")
+        _require(0 < self.p_hard <= 1, f"{owner}.p_hard must be in (0, 1], got {self.p_hard}")
+        _require(
+            0 <= self.p_ignore < self.p_hard,
+            f"{owner}.p_ignore must be in [0, p_hard), got {self.p_ignore}",
+        )
+        _require(
+            self.horizon_s / self.dt_s >= 4,
+            f"{owner}: horizon_s / dt_s must give at least 4 steps",
+        )
+
+    @property
+    def num_steps(self) -> int:
+        """Knots of the speed QP, t = 0 included."""
+        return round(self.horizon_s / self.dt_s) + 1
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Everything :func:`lonplan.planning.plan` reads.
+
+    Attributes:
+        name: preset name.
+        path: the lateral QP.
+        speed: the longitudinal QP.
+        limits: the ego's limits.
+        solver: OSQP settings of both QPs.
+        previous_plan_max_age_s: a previous plan older than this is not reused.
+        stop_at_route_end: put a stop fence where the route's lanes end (else the
+            reference is extended straight past them).
+    """
+
+    name: str = "default"
+    path: PathQPConfig = field(default_factory=PathQPConfig)
+    speed: SpeedQPConfig = field(default_factory=SpeedQPConfig)
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    previous_plan_max_age_s: float = 1.0
+    stop_at_route_end: bool = False
+
+    def __post_init__(self) -> None:
+        _non_negative("PlanConfig", previous_plan_max_age_s=self.previous_plan_max_age_s)
+        _require(
+            self.speed.v_cruise_mps <= self.limits.v_max_mps,
+            f"PlanConfig: speed.v_cruise_mps ({self.speed.v_cruise_mps}) exceeds "
+            f"limits.v_max_mps ({self.limits.v_max_mps})",
+        )
+
+
+PLAN_DEFAULT = PlanConfig()
+PLAN_CAUTIOUS = PlanConfig(
+    name="cautious",
+    speed=SpeedQPConfig(p_hard=0.1, headway_s=2.0, min_gap_m=3.0, corridor_margin_m=0.5),
+    path=PathQPConfig(lateral_margin_m=0.5, w_occupancy=5.0),
+)
+PLAN_PRESETS: dict[str, PlanConfig] = {"default": PLAN_DEFAULT, "cautious": PLAN_CAUTIOUS}

@@ -1,0 +1,155 @@
+"""Hard lateral bounds of the path QP: corridor edges and static (or slow) actors.
+
+The ego's center must stay ``w/2 + margin`` inside the corridor edges of the reference line
+(:class:`ReferenceLine`); where the corridor is narrower than that, the bound collapses to
+its middle (never an empty interval because of a narrow lane). Near the ego (the first
+``ramp_m``) the bounds are widened so that they hold the ego's current offset, shrinking
+linearly back to the corridor's: an ego slightly outside its corridor (logs, a lane change)
+does not make the QP infeasible at once.
+
+Static actors (slower than ``PathQPConfig.static_speed_mps``), nearest first. Each box is
+projected into the Frenet frame (its corners' s and l); it constrains the knots within
+half the ego's length plus the margin of its s-range. The rule:
+
+- it does not reach into the ego's band (the bounds already keep the ego clear): IGNORE;
+- a vehicle (car, bus, motorcycle) straddling the reference line (its l-range holds 0) is
+  a queue or a stopped lead car in the ego's lane: STOP (a stop fence for the speed QP, no
+  lateral bound), as is any actor that leaves no room to pass on either side;
+- otherwise it is passed on the side away from its center (NUDGE_RIGHT when its center is
+  left of the reference, else NUDGE_LEFT), or on the other side when that one has no room:
+  ``l >= l_hi + w/2 + margin`` (left) or ``l <= l_lo - w/2 - margin`` (right) at those
+  knots. The reference pull there targets a further ``extra_clearance_m`` from the obstacle
+  where the corridor has it.
+
+Shapes: n knots, A actors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lonplan.geometry import FloatArray, box_corners
+from lonplan.planning.config import PathQPConfig
+from lonplan.planning.reference_line import ReferenceLine
+from lonplan.planning.result import Decision
+from lonplan.scene import ActorKind
+
+_VEHICLES = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLIST})
+EXTRA_CLEARANCE_M = 0.5
+RAMP_M = 10.0
+
+
+@dataclass(frozen=True)
+class StaticActor:
+    """A static or slow actor's box now.
+
+    Attributes:
+        actor_id: its track id.
+        kind: its kind.
+        xy_m: (2,) center.
+        heading_rad: heading.
+        length_m / width_m: size.
+    """
+
+    actor_id: str
+    kind: ActorKind
+    xy_m: FloatArray = field(repr=False)
+    heading_rad: float
+    length_m: float
+    width_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class LateralBounds:
+    """The path QP's hard bounds and reference pull, and what static actors became.
+
+    Attributes:
+        lower_m / upper_m: (n,) bounds of the ego's center offset.
+        l_ref_m: (n,) target of the reference pull.
+        decisions: static actor id -> IGNORE / NUDGE_LEFT / NUDGE_RIGHT / STOP.
+        fences_s_ref_m: actor id -> s (reference line) of a STOP actor's nearest point.
+    """
+
+    lower_m: FloatArray = field(repr=False)
+    upper_m: FloatArray = field(repr=False)
+    l_ref_m: FloatArray = field(repr=False)
+    decisions: dict[str, Decision]
+    fences_s_ref_m: dict[str, float]
+
+
+def corridor_bounds(
+    ref: ReferenceLine, knots_s_m: FloatArray, l0_m: float, ego_width_m: float, margin_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """(lower, upper) (n,) bounds of the ego's center from the corridor edges alone."""
+    left, right = ref.corridor_at(knots_s_m)
+    half = ego_width_m / 2 + margin_m
+    lower, upper = right + half, left - half
+    narrow = lower > upper
+    mid = (left + right) / 2
+    lower[narrow] = upper[narrow] = mid[narrow]
+    # Near the ego, widen to hold its current offset, shrinking back over RAMP_M.
+    fade = np.clip(1.0 - (knots_s_m - knots_s_m[0]) / RAMP_M, 0.0, 1.0)
+    lower = np.minimum(lower, lower + (l0_m - lower) * fade)
+    upper = np.maximum(upper, upper + (l0_m - upper) * fade)
+    return lower, upper
+
+
+def lateral_bounds(
+    ref: ReferenceLine,
+    knots_s_m: FloatArray,
+    l0_m: float,
+    ego_length_m: float,
+    ego_width_m: float,
+    actors: list[StaticActor],
+    config: PathQPConfig,
+) -> LateralBounds:
+    """Corridor bounds tightened by static actors (see the module docstring for the rule)."""
+    margin = config.lateral_margin_m
+    lower, upper = corridor_bounds(ref, knots_s_m, l0_m, ego_width_m, margin)
+    l_ref = np.zeros(len(knots_s_m))
+    half_w = ego_width_m / 2 + margin
+    reach = ego_length_m / 2 + margin
+    decisions: dict[str, Decision] = {}
+    fences: dict[str, float] = {}
+    boxes = []
+    for actor in actors:
+        corners = box_corners(
+            actor.xy_m[None], np.array([actor.heading_rad]), actor.length_m, actor.width_m
+        )[0]
+        s, lat = ref.project(corners)
+        boxes.append((float(s.min()), float(s.max()), float(lat.min()), float(lat.max()), actor))
+    for s_lo, s_hi, l_lo, l_hi, actor in sorted(boxes, key=lambda b: b[0]):
+        window = (knots_s_m >= s_lo - reach) & (knots_s_m <= s_hi + reach)
+        window[0] = False  # the ego's own knot is fixed
+        if not window.any() or s_hi < knots_s_m[0] - ego_length_m / 2:
+            decisions[actor.actor_id] = Decision.IGNORE
+            continue
+        need_left = l_hi + half_w  # ego center at or above this passes on the left
+        need_right = l_lo - half_w  # at or below this, on the right
+        lo_w, up_w = lower[window], upper[window]
+        if (up_w <= need_right).all() or (lo_w >= need_left).all():
+            decisions[actor.actor_id] = Decision.IGNORE
+            continue
+        left_ok = bool((need_left <= up_w).all())
+        right_ok = bool((need_right >= lo_w).all())
+        straddles = l_lo < 0.0 < l_hi
+        if (actor.kind in _VEHICLES and straddles) or not (left_ok or right_ok):
+            decisions[actor.actor_id] = Decision.STOP
+            fences[actor.actor_id] = s_lo
+            continue
+        prefer_right = (l_lo + l_hi) / 2 > 0.0
+        go_right = right_ok and (prefer_right or not left_ok)
+        if go_right:
+            upper[window] = np.minimum(up_w, need_right)
+            target = np.maximum(upper[window] - EXTRA_CLEARANCE_M, lower[window])
+            l_ref[window] = np.minimum(l_ref[window], target)
+            decisions[actor.actor_id] = Decision.NUDGE_RIGHT
+        else:
+            lower[window] = np.maximum(lo_w, need_left)
+            target = np.minimum(lower[window] + EXTRA_CLEARANCE_M, upper[window])
+            l_ref[window] = np.maximum(l_ref[window], target)
+            decisions[actor.actor_id] = Decision.NUDGE_LEFT
+    l_ref = np.clip(l_ref, lower, upper)
+    return LateralBounds(lower, upper, l_ref, decisions, fences)

@@ -1,0 +1,752 @@
+"""The ego planner: one planning cycle from a scene and a cost map (DESIGN section 10).
+
+A cycle (:meth:`Planner.plan`):
+
+1. The ego's state from the SDV's track at ``t_index`` (speed, and the acceleration from
+   the last two observed speeds), its route (given, or read from its recorded future:
+   :func:`route_from_log`) and the reference line along it (cached per route).
+2. Lateral: hard bounds from the corridor and static actors
+   (:func:`lonplan.planning.obstacles.lateral_bounds`), then the path QP solved
+   ``occupancy_iterations`` times, each time with the cost map's ``occupancy`` layer
+   linearized around the last solution (finite differences ``occupancy_probe_m`` apart,
+   averaged over the ego's width; the curvature term clipped at 0 so the model stays
+   convex, plus a proximal term), warm started. The occupancy only ever enters as this
+   soft cost: it means "occupied at some time within the horizon", and a hard bound would
+   let a lead car block the ego's lane. Curvature limits: ``|kappa_ref + l''| <=
+   kappa_max`` and ``|l''| <= a_lat_max / v0^2`` (0 always allowed), curvature rate
+   ``|l'''| <= dkappa_max``.
+3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``) are
+   projected on the path as ST footprints, decided (yield / overtake, see
+   :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
+   blocking static actors; the speed QP (v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
+   / |kappa|)), hard cap sqrt(a_lat_max / |kappa|) but never below what the hardest
+   braking reaches) is solved and, if the solution drives faster than the curvature cap at
+   its own positions, solved once more with the caps read there.
+4. Fallback chain, each step validated before it is accepted: path QP failed -> the
+   reference itself (the ego's offset fading to 0), if it respects the hard lateral bounds
+   (FALLBACK_REFERENCE) -> speed QP failed -> the speed QP with its hard actor constraints
+   softened (RELAXED) -> the previous plan's speed profile shifted to now, if it is recent,
+   matches the ego's speed and respects the hard bounds (FALLBACK_PREVIOUS) -> a jerk-limited
+   comfortable stop (FALLBACK_STOP; :func:`comfortable_stop`), along the path if it
+   exists, else along the reference, ending before any stop fence where the emergency
+   deceleration allows.
+5. The output is checked (finite, limits, hard bounds); whatever it does not respect is
+   listed in ``PlanResult.violations`` (never silently).
+
+A :class:`Planner` keeps both QPs' OSQP workspaces (same sparsity every cycle: only values
+are updated) and its previous plan, which warm starts the next cycle's solves and is the
+FALLBACK_PREVIOUS profile. :func:`plan` uses one planner per configuration in the process;
+pass ``planner=`` to hold your own (one per ego and episode).
+
+Shapes: n path knots, T speed steps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from lonplan.errors import ConfigError, MapError, SceneError
+from lonplan.geometry import FloatArray, arc_length, wrap_angle
+from lonplan.map.lane_map import LaneMap
+from lonplan.planning.config import PLAN_DEFAULT, PlanConfig
+from lonplan.planning.fallback import comfortable_stop, shifted_profile
+from lonplan.planning.obstacles import LateralBounds, StaticActor, lateral_bounds
+from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
+from lonplan.planning.reference_line import ReferenceLine, route_from_log
+from lonplan.planning.result import (
+    Decision,
+    EgoTrajectory,
+    PathPlan,
+    PlanResult,
+    PlanStatus,
+    SolveTimes,
+)
+from lonplan.planning.st import EgoPath, SpeedBounds, free_profile, speed_bounds, st_footprints
+from lonplan.scene import Scene
+
+if TYPE_CHECKING:
+    from lonplan.costmap import CostMap
+
+MAX_ROUTE_OFFSET_M = 10.0
+"""The SDV farther than this from its reference line is an error (a wrong route)."""
+_PATH_TOL_M = 1e-2
+_S_TOL_M = 5e-2
+_V_TOL_MPS = 5e-2
+_A_TOL_MPS2 = 5e-2
+_JERK_TOL_MPS3 = 0.5
+_CONVERGED_M = 0.02
+_PREVIOUS_SPEED_TOL_MPS = 1.0
+_REFERENCE_CACHE = 8
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """The ego now.
+
+    Attributes:
+        xy_m: (2,) center.
+        heading_rad: heading.
+        v_mps: speed (>= 0).
+        a_mps2: longitudinal acceleration.
+        length_m / width_m: size.
+    """
+
+    xy_m: FloatArray
+    heading_rad: float
+    v_mps: float
+    a_mps2: float
+    length_m: float
+    width_m: float
+
+    @classmethod
+    def from_scene(cls, scene: Scene, t_index: int) -> EgoState:
+        """The SDV's state at ``t_index``; acceleration from its previous observed step."""
+        if scene.sdv_id is None:
+            raise SceneError(f"scene {scene.scene_id!r} has no SDV (sdv_id is None)")
+        track = scene.track(scene.sdv_id)
+        if not track.valid[t_index]:
+            raise SceneError(
+                f"scene {scene.scene_id!r}: the SDV {scene.sdv_id!r} is not observed at "
+                f"t_index {t_index}"
+            )
+        speed = track.speed_mps
+        a = 0.0
+        if t_index > 0 and track.valid[t_index - 1]:
+            dt = scene.timestamps_s[t_index] - scene.timestamps_s[t_index - 1]
+            a = float((speed[t_index] - speed[t_index - 1]) / dt)
+        return cls(
+            xy_m=track.xy_m[t_index].copy(),
+            heading_rad=float(track.heading_rad[t_index]),
+            v_mps=float(speed[t_index]),
+            a_mps2=a,
+            length_m=track.length_m,
+            width_m=track.width_m,
+        )
+
+
+@dataclass
+class _Stage:
+    """Bookkeeping of one cycle (mutable, private to :meth:`Planner.plan`)."""
+
+    status: PlanStatus = PlanStatus.OPTIMAL
+    reasons: list[str] | None = None
+    path_time_s: float = 0.0
+    speed_time_s: float = 0.0
+    path_iters: int = 0
+    speed_iters: int = 0
+
+    def worse(self, status: PlanStatus, reason: str | None = None) -> None:
+        if status.rank > self.status.rank:
+            self.status = status
+        if reason:
+            self.reasons = [*(self.reasons or []), reason]
+
+    def add(self, result: QPResult, path: bool) -> None:
+        if path:
+            self.path_time_s += result.solve_time_s
+            self.path_iters += result.iterations
+        else:
+            self.speed_time_s += result.solve_time_s
+            self.speed_iters += result.iterations
+
+
+class Planner:
+    """A planning loop's state: the kept QP workspaces and the previous plan.
+
+    Args:
+        config: the planner's configuration.
+    """
+
+    def __init__(self, config: PlanConfig = PLAN_DEFAULT) -> None:
+        self.config = config
+        self.path_qp = PathQP(config.path.num_knots, config.path.ds_m, config.solver)
+        self.speed_qp = SpeedQP(
+            config.speed.num_steps, config.speed.dt_s, config.speed.headway_s, config.solver
+        )
+        self.previous: PlanResult | None = None
+        self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
+
+    def reset(self) -> None:
+        """Forget the previous plan (a new episode); the workspaces are kept."""
+        self.previous = None
+
+    def reference_line(self, lane_map: LaneMap, route: Sequence[str]) -> ReferenceLine:
+        """The reference line of a route (cached per map and route)."""
+        key = (id(lane_map), tuple(route))
+        hit = self._references.get(key)
+        if hit is not None and hit[0] is lane_map:
+            return hit[1]
+        ref = ReferenceLine.from_lanes(lane_map, route, ahead_m=self.config.path.length_m + 50.0)
+        if len(self._references) >= _REFERENCE_CACHE:
+            self._references.pop(next(iter(self._references)))
+        self._references[key] = (lane_map, ref)
+        return ref
+
+    # --- the cycle ------------------------------------------------------------------------
+
+    def plan(
+        self,
+        scene: Scene,
+        t_index: int | None = None,
+        predictor: Any = None,
+        route_lanes: Sequence[str] | None = None,
+        cost_map: CostMap | None = None,
+    ) -> PlanResult:
+        """One planning cycle (see the module docstring).
+
+        Args:
+            scene: the scene, with an SDV observed at ``t_index``.
+            t_index: the current step; None: the SDV's last observed step.
+            predictor: the cost map's predictor when ``cost_map`` is None (see
+                :func:`lonplan.costmap.costmap`).
+            route_lanes: the route's lane ids, each a successor of the one before; None:
+                read from the SDV's recorded future.
+            cost_map: the cost map; None: ``costmap(scene, t_index, predictor=predictor)``.
+
+        Raises:
+            SceneError: no SDV, the SDV unobserved at ``t_index``, or too far from its route.
+            MapError: ``route_lanes`` empty, unknown, or not chained by successors.
+        """
+        start = time.perf_counter()
+        cfg = self.config
+        if scene.sdv_id is None:
+            raise SceneError(f"scene {scene.scene_id!r} has no SDV (sdv_id is None)")
+        sdv = scene.track(scene.sdv_id)
+        if t_index is None:
+            t = int(sdv.valid_indices()[-1])
+        else:
+            t = scene.check_t_index(t_index)
+        ego = EgoState.from_scene(scene, t)
+        if route_lanes is None:
+            route = route_from_log(scene, t, cfg.path.length_m + 50.0)
+        elif isinstance(route_lanes, str):
+            raise MapError(
+                f"route_lanes must be a sequence of lane ids, got the string {route_lanes!r}"
+            )
+        else:
+            route = tuple(str(x) for x in route_lanes)
+        ref = self.reference_line(scene.map, route)
+        costmap_s = 0.0
+        if cost_map is None:
+            from lonplan.costmap import costmap
+
+            before = time.perf_counter()
+            cost_map = costmap(scene, t, predictor=predictor)
+            costmap_s = time.perf_counter() - before
+        result = self._cycle(scene, t, ego, ref, cost_map)
+        result = _with_total(result, time.perf_counter() - start - costmap_s)
+        self.previous = result
+        return result
+
+    def _cycle(
+        self, scene: Scene, t: int, ego: EgoState, ref: ReferenceLine, cost_map: CostMap
+    ) -> PlanResult:
+        cfg = self.config
+        stage = _Stage()
+        s_arr, l_arr = ref.project(ego.xy_m[None])
+        s0, l0 = float(s_arr[0]), float(l_arr[0])
+        if abs(l0) > MAX_ROUTE_OFFSET_M or not ref.s_m[0] <= s0 <= ref.s_m[-1]:
+            raise SceneError(
+                f"scene {scene.scene_id!r}: the SDV is {abs(l0):.1f} m from its route "
+                f"{list(ref.lane_ids)} (at s = {s0:.1f} m): wrong route_lanes?"
+            )
+        knots: FloatArray = s0 + np.arange(cfg.path.num_knots, dtype=np.float64) * cfg.path.ds_m
+        statics = _static_actors(scene, t, cfg.path.static_speed_mps)
+        bounds = lateral_bounds(ref, knots, l0, ego.length_m, ego.width_m, statics, cfg.path)
+        heading_err = float(wrap_angle(ego.heading_rad - ref.heading_at(np.array([s0]))[0]))
+        heading_err = float(np.clip(heading_err, -1.2, 1.2))
+        kr0 = float(ref.kappa_at(np.array([s0]))[0])
+        dl0 = (1.0 - kr0 * l0) * math.tan(heading_err)
+        path, lateral_stop_s = self._plan_path(ref, knots, ego, l0, dl0, bounds, cost_map, stage)
+        decisions: dict[str, Decision] = dict(bounds.decisions)
+        times: FloatArray = np.arange(cfg.speed.num_steps, dtype=np.float64) * cfg.speed.dt_s
+        ego_path = EgoPath(path.arc_m, path.xy_m, path.heading_rad)
+        # Stop fences (blocking static actors, the lateral fallback's violation, the route end).
+        fence_arcs = [
+            float(np.interp(s, knots, path.arc_m)) for s in bounds.fences_s_ref_m.values()
+        ]
+        if lateral_stop_s is not None:
+            fence_arcs.append(float(np.interp(lateral_stop_s, knots, path.arc_m)))
+        if cfg.stop_at_route_end and ref.route_end_s_m < knots[-1]:
+            fence_arcs.append(float(np.interp(ref.route_end_s_m, knots, path.arc_m)))
+        stop_line = min(fence_arcs, default=math.inf) - ego.length_m / 2 - cfg.speed.stop_gap_m
+        fences = np.full(len(times), stop_line)
+        path_end = float(path.arc_m[-1]) - 0.5
+        # Speed reference and caps along the path.
+        kappa_abs = np.maximum(np.abs(path.kappa), 1e-6)
+        limit = ref.speed_limit_at(path.s_ref_m)
+        v_ref_along = np.minimum(
+            np.where(np.isnan(limit), cfg.speed.v_cruise_mps, limit),
+            np.sqrt(cfg.limits.a_lat_comfort_mps2 / kappa_abs),
+        )
+        v_ref_along = np.minimum(v_ref_along, cfg.speed.v_cruise_mps)
+        v_cap_along = np.minimum(
+            cfg.limits.v_max_mps, np.sqrt(cfg.limits.a_lat_max_mps2 / kappa_abs)
+        )
+        v0 = max(ego.v_mps, 0.0)
+        a0 = float(np.clip(ego.a_mps2, cfg.limits.a_min_mps2, cfg.limits.a_max_mps2))
+        s_free, _, _ = free_profile(
+            v0, a0, path.arc_m, v_ref_along, len(times), cfg.speed.dt_s, cfg.limits
+        )
+        half_w = ego.width_m / 2 + cfg.speed.corridor_margin_m
+        skip = frozenset({scene.sdv_id or "", *(a.actor_id for a in statics)})
+        footprints = st_footprints(ego_path, cost_map.trajectories, times, half_w, skip)
+        sb = speed_bounds(footprints, s_free, ego.length_m, fences, path_end, cfg.speed)
+        for (actor_id, _), decision in sb.decisions.items():
+            if decision.rank > decisions.get(actor_id, Decision.IGNORE).rank:
+                decisions[actor_id] = decision
+        brake_v = _hardest_brake_speed(v0, a0, cfg, times)
+
+        def caps(s_at: FloatArray) -> tuple[FloatArray, FloatArray]:
+            v_ref = np.interp(s_at, path.arc_m, v_ref_along)
+            v_cap = np.maximum(np.interp(s_at, path.arc_m, v_cap_along), brake_v + 0.1)
+            return v_ref, v_cap
+
+        profile = self._solve_speed(sb, v0, a0, s_free, caps, stage, relaxed=False)
+        if profile is None:
+            relaxed = sb.relaxed(cfg.speed, np.minimum(fences, path_end))
+            profile = self._solve_speed(relaxed, v0, a0, s_free, caps, stage, relaxed=True)
+            if profile is not None:
+                stage.worse(PlanStatus.RELAXED, "speed QP infeasible with hard actor bounds")
+        if profile is None:
+            profile = self._previous_profile(scene, t, v0, times, sb, caps(s_free)[1])
+            if profile is not None:
+                stage.worse(PlanStatus.FALLBACK_PREVIOUS, "speed QP failed; previous plan reused")
+        if profile is None:
+            s_stop, v_stop, a_stop, decel = comfortable_stop(
+                v0, a0, cfg.limits, times, stop_within_m=min(stop_line, path_end)
+            )
+            profile = (s_stop, v_stop, a_stop)
+            stage.worse(
+                PlanStatus.FALLBACK_STOP,
+                f"no feasible speed profile; comfortable stop at {decel:.1f} m/s^2",
+            )
+        trajectory = _compose(path, profile, times)
+        violations = _violations(trajectory, path, sb, caps(trajectory.s_m)[1], cfg, ego)
+        return PlanResult(
+            status=stage.status,
+            trajectory=trajectory,
+            path=path,
+            solve_time_s=SolveTimes(stage.path_time_s, stage.speed_time_s, 0.0),
+            iterations=(stage.path_iters, stage.speed_iters),
+            fallback_reason="; ".join(stage.reasons) if stage.reasons else None,
+            decisions=decisions,
+            violations=tuple(violations),
+            route_lanes=ref.lane_ids,
+            scene_id=scene.scene_id,
+            sdv_id=scene.sdv_id or "",
+            t_index=t,
+            time_s=float(scene.timestamps_s[t]),
+        )
+
+    # --- lateral --------------------------------------------------------------------------
+
+    def _plan_path(
+        self,
+        ref: ReferenceLine,
+        knots: FloatArray,
+        ego: EgoState,
+        l0: float,
+        dl0: float,
+        bounds: LateralBounds,
+        cost_map: CostMap,
+        stage: _Stage,
+    ) -> tuple[PathPlan, float | None]:
+        """The path (QP, else the reference) and the s where the fallback path must stop."""
+        cfg = self.config
+        pc, lim = cfg.path, cfg.limits
+        n = len(knots)
+        kappa_ref = ref.kappa_at(knots)
+        k_max = np.maximum(lim.kappa_max_1pm, np.abs(kappa_ref))
+        dev = lim.a_lat_max_mps2 / max(ego.v_mps, 3.0) ** 2
+        ddl_lo = np.maximum(-k_max - kappa_ref, -dev)
+        ddl_hi = np.minimum(k_max - kappa_ref, dev)
+        ddl_lo, ddl_hi = np.minimum(ddl_lo, 0.0), np.maximum(ddl_hi, 0.0)
+        warm = self._path_warm_start(ref, knots)
+        l_bar = warm[:n] if warm is not None else bounds.l_ref_m.copy()
+        l_bar = np.clip(l_bar, bounds.lower_m, bounds.upper_m)
+        l_bar[0] = l0
+        last: QPResult | None = None
+        solution: FloatArray | None = None
+        for _ in range(pc.occupancy_iterations):
+            c2, c1 = _occupancy_terms(ref, knots, l_bar, ego.width_m, cost_map, pc)
+            data = PathQPData(
+                ds_m=pc.ds_m,
+                l0_m=l0,
+                dl0=dl0,
+                l_lower_m=bounds.lower_m,
+                l_upper_m=bounds.upper_m,
+                ddl_lower_1pm=ddl_lo,
+                ddl_upper_1pm=ddl_hi,
+                dddl_max_1pm2=lim.dkappa_max_1pm2,
+                l_ref_m=bounds.l_ref_m,
+                c2=c2,
+                c1=c1,
+                w_l=pc.w_l,
+                w_dl=pc.w_dl,
+                w_ddl=pc.w_ddl,
+                w_dddl=pc.w_dddl,
+                w_ref=pc.w_ref,
+            )
+            last = self.path_qp.solve(data, warm_x=warm if solution is None else solution)
+            stage.add(last, path=True)
+            if not last.status.ok:
+                break
+            l_new = last.x[:n]
+            if (l_new < bounds.lower_m - _PATH_TOL_M).any() or (
+                l_new > bounds.upper_m + _PATH_TOL_M
+            ).any():
+                last = None
+                break
+            solution = last.x
+            step = float(np.max(np.abs(l_new - l_bar)))
+            l_bar = l_new
+            if step < _CONVERGED_M:
+                break
+        if solution is not None and last is not None and last.status.ok:
+            if last.status is QPStatus.OPTIMAL_INACCURATE:
+                stage.worse(PlanStatus.OPTIMAL_INACCURATE, "path QP solved inaccurately")
+            lat = np.clip(solution[:n], bounds.lower_m, bounds.upper_m)
+            dl, ddl = solution[n : 2 * n], solution[2 * n :]
+            return _path_plan(ref, knots, lat, dl, ddl, bounds), None
+        # Fallback: the reference, the ego's offset fading out.
+        status = "failed" if last is None else last.status.value
+        blend = max(10.0, 2.0 * ego.v_mps)
+        x = np.clip((knots - knots[0]) / blend, 0.0, 1.0)
+        lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x))
+        dl = -l0 * 0.5 * np.pi / blend * np.sin(np.pi * x)
+        ddl = -l0 * 0.5 * (np.pi / blend) ** 2 * np.cos(np.pi * x) * (x < 1.0)
+        bad = (lat < bounds.lower_m - _PATH_TOL_M) | (lat > bounds.upper_m + _PATH_TOL_M)
+        bad[0] = False
+        stop_s = float(knots[np.argmax(bad)]) if bad.any() else None
+        if stop_s is None:
+            stage.worse(PlanStatus.FALLBACK_REFERENCE, f"path QP {status}; following the reference")
+        else:
+            stage.worse(
+                PlanStatus.FALLBACK_REFERENCE,
+                f"path QP {status}; the reference leaves the hard lateral bounds at "
+                f"s = {stop_s - knots[0]:.1f} m ahead: stopping before it",
+            )
+        return _path_plan(ref, knots, lat, dl, ddl, bounds), stop_s
+
+    def _path_warm_start(self, ref: ReferenceLine, knots: FloatArray) -> FloatArray | None:
+        prev = self.previous
+        if prev is None or prev.route_lanes != ref.lane_ids:
+            return None
+        p = prev.path
+        if knots[0] < p.s_ref_m[0] or knots[0] > p.s_ref_m[-1]:
+            return None
+        parts = [np.interp(knots, p.s_ref_m, v) for v in (p.l_m, p.dl, p.ddl_1pm)]
+        return np.concatenate(parts)
+
+    # --- longitudinal ---------------------------------------------------------------------
+
+    def _speed_data(
+        self, sb: SpeedBounds, v0: float, a0: float, v_ref: FloatArray, v_cap: FloatArray
+    ) -> SpeedQPData:
+        sc, lim = self.config.speed, self.config.limits
+        return SpeedQPData(
+            dt_s=sc.dt_s,
+            v0_mps=v0,
+            a0_mps2=a0,
+            s_lower_m=sb.hard_lower_m,
+            s_upper_m=sb.hard_upper_m,
+            s_soft_lower_m=sb.soft_lower_m,
+            s_soft_upper_m=sb.soft_upper_m,
+            slack_w2_upper=sb.w2_upper,
+            slack_w2_lower=sb.w2_lower,
+            slack_w1_upper=sb.w1_upper,
+            slack_w1_lower=sb.w1_lower,
+            v_upper_mps=v_cap,
+            v_ref_mps=v_ref,
+            a_min_mps2=lim.a_min_mps2,
+            a_max_mps2=lim.a_max_mps2,
+            jerk_min_mps3=lim.jerk_min_mps3,
+            jerk_max_mps3=lim.jerk_max_mps3,
+            headway_s=sc.headway_s,
+            w_v=sc.w_v,
+            w_a=sc.w_a,
+            w_jerk=sc.w_jerk,
+        )
+
+    def _solve_speed(
+        self,
+        sb: SpeedBounds,
+        v0: float,
+        a0: float,
+        s_guess: FloatArray,
+        caps: Any,
+        stage: _Stage,
+        relaxed: bool,
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """(s, v, a) of the speed QP, re-solved once with caps at its own positions."""
+        n = len(s_guess)
+        s_at = s_guess
+        for attempt in range(2):
+            v_ref, v_cap = caps(s_at)
+            data = self._speed_data(sb, v0, a0, v_ref, v_cap)
+            res = self.speed_qp.solve(data)
+            stage.add(res, path=False)
+            if not res.status.ok:
+                return None
+            s, v, a = res.x[:n], res.x[n : 2 * n], res.x[2 * n : 3 * n]
+            if _speed_problems(s, v, a, sb, v_cap, self.config):
+                return None
+            _, v_cap_here = caps(s)
+            if attempt == 0 and (v > v_cap_here + _V_TOL_MPS).any():
+                s_at = s
+                continue
+            break
+        if res.status is QPStatus.OPTIMAL_INACCURATE:
+            stage.worse(PlanStatus.OPTIMAL_INACCURATE, "speed QP solved inaccurately")
+        del relaxed
+        return s, np.maximum(v, 0.0), a
+
+    def _previous_profile(
+        self,
+        scene: Scene,
+        t: int,
+        v0: float,
+        times: FloatArray,
+        sb: SpeedBounds,
+        v_cap: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        prev = self.previous
+        if prev is None or prev.scene_id != scene.scene_id or prev.sdv_id != scene.sdv_id:
+            return None
+        elapsed = float(scene.timestamps_s[t]) - prev.time_s
+        if not 0.0 < elapsed <= self.config.previous_plan_max_age_s:
+            return None
+        tr = prev.trajectory
+        s, v, a = shifted_profile(
+            tr.t_s, tr.s_m, tr.v_mps, tr.a_mps2, elapsed, times, self.config.limits
+        )
+        if abs(v[0] - v0) > _PREVIOUS_SPEED_TOL_MPS:
+            return None
+        v = v.copy()
+        v[0] = v0
+        if _speed_problems(s, v, a, sb, v_cap, self.config):
+            return None
+        return s, v, a
+
+
+# --- helpers ------------------------------------------------------------------------------
+
+
+def _static_actors(scene: Scene, t: int, speed_mps: float) -> list[StaticActor]:
+    out = []
+    for actor_id, track in scene.tracks.items():
+        if actor_id == scene.sdv_id or not track.valid[t]:
+            continue
+        if track.speed_mps[t] < speed_mps:
+            out.append(
+                StaticActor(
+                    actor_id,
+                    track.kind,
+                    track.xy_m[t].copy(),
+                    float(track.heading_rad[t]),
+                    track.length_m,
+                    track.width_m,
+                )
+            )
+    return out
+
+
+def _occupancy_terms(
+    ref: ReferenceLine,
+    knots: FloatArray,
+    l_bar: FloatArray,
+    ego_width_m: float,
+    cost_map: CostMap,
+    pc: Any,
+) -> tuple[FloatArray, FloatArray]:
+    """(c2, c1) (n,) of the occupancy cost linearized around ``l_bar`` (with the proximal term)."""
+    n = len(knots)
+    if pc.w_occupancy <= 0:
+        return np.full(n, pc.w_prox), -2.0 * pc.w_prox * l_bar
+    d = pc.occupancy_probe_m
+    offsets = np.array([-ego_width_m / 2, 0.0, ego_width_m / 2])
+    probes = l_bar[None, :, None] + np.array([-d, 0.0, d])[:, None, None] + offsets[None, None, :]
+    s = np.broadcast_to(knots[None, :, None], probes.shape)
+    pts = ref.to_world(s.ravel(), probes.ravel())
+    p = cost_map.sample(pts, "occupancy").reshape(probes.shape).mean(axis=2)
+    g = (p[2] - p[0]) / (2 * d)
+    h = np.maximum((p[2] - 2 * p[1] + p[0]) / d**2, 0.0)
+    w = pc.w_occupancy
+    c2 = w * h / 2 + pc.w_prox
+    c1 = w * (g - h * l_bar) - 2.0 * pc.w_prox * l_bar
+    return c2, c1
+
+
+def _path_plan(
+    ref: ReferenceLine,
+    knots: FloatArray,
+    lat: FloatArray,
+    dl: FloatArray,
+    ddl: FloatArray,
+    bounds: LateralBounds,
+) -> PathPlan:
+    kappa_ref = ref.kappa_at(knots)
+    xy = ref.to_world(knots, lat)
+    heading = ref.heading_at(knots) + np.arctan2(dl, 1.0 - kappa_ref * lat)
+    return PathPlan(
+        s_ref_m=knots,
+        l_m=lat,
+        dl=dl,
+        ddl_1pm=ddl,
+        lower_m=bounds.lower_m,
+        upper_m=bounds.upper_m,
+        xy_m=xy,
+        heading_rad=heading,
+        kappa=kappa_ref + ddl,
+        arc_m=arc_length(xy),
+    )
+
+
+def _hardest_brake_speed(v0: float, a0: float, cfg: PlanConfig, times: FloatArray) -> FloatArray:
+    """(T,) speed of the hardest jerk-limited braking (the lowest speed the QP can reach)."""
+    lim = cfg.limits
+    v = np.empty(len(times))
+    a = a0
+    v[0] = v0
+    dt = cfg.speed.dt_s
+    for k in range(len(times) - 1):
+        a_next = max(a + lim.jerk_min_mps3 * dt, lim.a_min_mps2)
+        v[k + 1] = max(v[k] + (a + a_next) / 2 * dt, 0.0)
+        a = a_next
+    return v
+
+
+def _speed_problems(
+    s: FloatArray, v: FloatArray, a: FloatArray, sb: SpeedBounds, v_cap: FloatArray, cfg: PlanConfig
+) -> list[str]:
+    """What a speed profile breaks (hard bounds from step 1, limits); empty when fine."""
+    lim = cfg.limits
+    out = []
+    if not (np.isfinite(s).all() and np.isfinite(v).all() and np.isfinite(a).all()):
+        return ["NaN or infinite values"]
+    k = np.arange(1, len(s))
+    over = s[k] - sb.hard_upper_m[k]
+    if (over > _S_TOL_M).any():
+        i = k[int(np.argmax(over))]
+        out.append(
+            f"passes a hard upper s-bound by {over.max():.2f} m at t = {i * cfg.speed.dt_s:.1f} s"
+        )
+    under = sb.hard_lower_m[k] - s[k]
+    if (under > _S_TOL_M).any():
+        i = k[int(np.argmax(under))]
+        out.append(
+            f"falls behind a hard lower s-bound by {under.max():.2f} m "
+            f"at t = {i * cfg.speed.dt_s:.1f} s"
+        )
+    if (v < -_V_TOL_MPS).any():
+        out.append(f"negative speed {v.min():.2f} m/s")
+    if (v[1:] > v_cap[1:] + _V_TOL_MPS).any():
+        out.append(f"speed above its cap by {(v - v_cap)[1:].max():.2f} m/s")
+    if (a[1:] < lim.a_min_mps2 - _A_TOL_MPS2).any() or (a[1:] > lim.a_max_mps2 + _A_TOL_MPS2).any():
+        out.append(f"acceleration outside [{lim.a_min_mps2}, {lim.a_max_mps2}] m/s^2")
+    jerk = np.diff(a) / cfg.speed.dt_s
+    if (jerk < lim.jerk_min_mps3 - _JERK_TOL_MPS3).any() or (
+        jerk > lim.jerk_max_mps3 + _JERK_TOL_MPS3
+    ).any():
+        out.append(f"jerk outside [{lim.jerk_min_mps3}, {lim.jerk_max_mps3}] m/s^3")
+    return out
+
+
+def _compose(
+    path: PathPlan, profile: tuple[FloatArray, FloatArray, FloatArray], times: FloatArray
+) -> EgoTrajectory:
+    s, v, a = profile
+    s = np.clip(np.maximum.accumulate(s), 0.0, path.arc_m[-1])
+    xy = np.stack([np.interp(s, path.arc_m, path.xy_m[:, k]) for k in range(2)], axis=1)
+    heading = wrap_angle(np.interp(s, path.arc_m, np.unwrap(path.heading_rad)))
+    jerk = np.diff(a) / np.diff(times)
+    return EgoTrajectory(
+        t_s=times,
+        xy_m=xy,
+        heading_rad=heading,
+        v_mps=np.maximum(v, 0.0),
+        a_mps2=a,
+        jerk_mps3=np.concatenate([jerk, jerk[-1:]]),
+        s_m=s,
+        l_m=np.interp(s, path.arc_m, path.l_m),
+        kappa=np.interp(s, path.arc_m, path.kappa),
+    )
+
+
+def _violations(
+    traj: EgoTrajectory,
+    path: PathPlan,
+    sb: SpeedBounds,
+    v_cap: FloatArray,
+    cfg: PlanConfig,
+    ego: EgoState,
+) -> list[str]:
+    out = _speed_problems(traj.s_m, traj.v_mps, traj.a_mps2, sb, v_cap, cfg)
+    # Lateral bounds at the positions the ego actually reaches (knot 0 is the ego's own).
+    reached = path.arc_m <= traj.s_m[-1] + ego.length_m / 2
+    reached[0] = False
+    lo = path.l_m < path.lower_m - _PATH_TOL_M
+    hi = path.l_m > path.upper_m + _PATH_TOL_M
+    if ((lo | hi) & reached).any():
+        i = int(np.argmax((lo | hi) & reached))
+        out.append(f"path leaves its hard lateral bounds {path.arc_m[i]:.1f} m ahead")
+    return out
+
+
+def _with_total(result: PlanResult, total_s: float) -> PlanResult:
+    import dataclasses
+
+    times = dataclasses.replace(result.solve_time_s, total_s=total_s)
+    return dataclasses.replace(result, solve_time_s=times)
+
+
+_PLANNERS: dict[PlanConfig, Planner] = {}
+
+
+def plan(
+    scene: Scene,
+    t_index: int | None = None,
+    predictor: Any = None,
+    config: PlanConfig | None = None,
+    route_lanes: Sequence[str] | None = None,
+    cost_map: CostMap | None = None,
+    planner: Planner | None = None,
+) -> PlanResult:
+    """Plan the SDV's next 8 s (see the module docstring for the cycle).
+
+    Args:
+        scene: the scene, with an SDV observed at ``t_index``.
+        t_index: the current step; None: the SDV's last observed step.
+        predictor: the cost map's predictor when ``cost_map`` is None.
+        config: the planner's configuration (None: ``PLAN_DEFAULT``).
+        route_lanes: the route's lane ids; None: from the SDV's recorded future.
+        cost_map: the cost map; None: built with :func:`lonplan.costmap.costmap`.
+        planner: a :class:`Planner` to use (its workspaces and previous plan); None: the
+            process-wide planner of ``config``.
+
+    Returns:
+        The :class:`PlanResult`.
+    """
+    if planner is None:
+        config = PLAN_DEFAULT if config is None else config
+        planner = _PLANNERS.get(config)
+        if planner is None:
+            planner = _PLANNERS[config] = Planner(config)
+    elif config is not None and config != planner.config:
+        raise ConfigError("plan(): config differs from planner.config; pass one of them")
+    return planner.plan(scene, t_index, predictor, route_lanes, cost_map)
+
+
+def decisions_by_kind(result: PlanResult) -> Mapping[Decision, list[str]]:
+    """Actor ids grouped by decision (for summaries)."""
+    out: dict[Decision, list[str]] = {}
+    for actor_id, decision in result.decisions.items():
+        out.setdefault(decision, []).append(actor_id)
+    return out

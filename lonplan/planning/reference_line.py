@@ -1,0 +1,414 @@
+"""The ego's reference line: a Frenet frame along its route lanes, with the drivable corridor.
+
+Route. On recorded logs the route is read from the SDV's own future (:func:`route_from_log`):
+the lane under the SDV now, then, step by step, the successor lanes its future positions lie
+in (found by a short walk along successors, so that skipped short lanes are kept), then the
+straightest successors until the route is long enough. A lane change in the log keeps the
+route on the original chain; the corridor (below) includes the neighbour lanes, so the path
+QP may still use them. In simulation the caller passes the route's lane ids.
+
+Frame. The chained centerlines are resampled every 0.5 m; ``s`` is arc length from the
+first route lane's start, ``l`` the signed lateral offset (left positive). Both ends are
+extended straight (behind the route by ``back_m``, past it by ``ahead_m``) so that points
+near the ends project cleanly. Heading comes from the resampled points, curvature from the
+heading's derivative smoothed over ~3 m (lane joints are not C1: the unsmoothed curvature
+would spike there).
+
+Corridor. The lateral edges (left > 0 > right at each station) are the union of the
+route lanes and their neighbours in the same direction (``left_neighbor`` /
+``right_neighbor`` chains), each lane's boundaries projected into the frame over the
+stretch of s that lane covers. Past the route's lanes the last edges are held.
+
+Shapes: M stations of the line, N query points.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from lonplan.errors import MapError, SceneError
+from lonplan.geometry import FloatArray, arc_length, drop_repeated_points, wrap_angle
+from lonplan.map.lane_map import Lane, LaneKind, LaneMap
+from lonplan.scene import Scene
+
+STATION_SPACING_M = 0.5
+_VEHICLE_LANES = frozenset({LaneKind.VEHICLE, LaneKind.BUS})
+# A future position counts as on a lane when inside its polygon and heading within this.
+_ROUTE_HEADING_TOL_RAD = np.deg2rad(60.0)
+# Successor walk depth when the next future position is not in the current lane's successors.
+_ROUTE_WALK_DEPTH = 4
+# Lanes projected farther than this from the reference are not part of its corridor.
+_CORRIDOR_MAX_OFFSET_M = 20.0
+_CURVATURE_SMOOTHING_M = 3.0
+_JOINT_SLACK_M = 0.3
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceLine:
+    """A Frenet frame along route lanes and the lateral corridor of drivable lanes.
+
+    Attributes:
+        lane_ids: the route's lanes, in driving order.
+        s_m: (M,) arc length of the stations; 0 at the first route lane's start (negative on
+            the straight extension behind it).
+        xy_m: (M,2) station positions.
+        heading_rad: (M,) tangent heading.
+        kappa_1pm: (M,) signed curvature (left turns positive), smoothed.
+        left_m / right_m: (M,) lateral corridor edges (left_m > 0 > right_m normally).
+        speed_limit_mps: (M,) the route lane's speed limit (NaN where the map has none).
+        route_start_s_m / route_end_s_m: where the route's lanes begin and end on s.
+    """
+
+    lane_ids: tuple[str, ...]
+    s_m: FloatArray = field(repr=False)
+    xy_m: FloatArray = field(repr=False)
+    heading_rad: FloatArray = field(repr=False)
+    kappa_1pm: FloatArray = field(repr=False)
+    left_m: FloatArray = field(repr=False)
+    right_m: FloatArray = field(repr=False)
+    speed_limit_mps: FloatArray = field(repr=False)
+    route_start_s_m: float
+    route_end_s_m: float
+    _tree: cKDTree = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        m = len(self.s_m)
+        for name in ("xy_m", "heading_rad", "kappa_1pm", "left_m", "right_m", "speed_limit_mps"):
+            arr = getattr(self, name)
+            want = (m, 2) if name == "xy_m" else (m,)
+            if arr.shape != want:
+                raise ValueError(f"ReferenceLine.{name} must have shape {want}, got {arr.shape}")
+        object.__setattr__(self, "_tree", cKDTree(self.xy_m))
+
+    @classmethod
+    def from_lanes(
+        cls,
+        lane_map: LaneMap,
+        lane_ids: Sequence[str],
+        back_m: float = 30.0,
+        ahead_m: float = 200.0,
+    ) -> ReferenceLine:
+        """The frame along consecutive route lanes (each a successor of the one before).
+
+        Args:
+            lane_map: the map.
+            lane_ids: the route; :class:`MapError` if empty, unknown or not connected.
+            back_m: length of the straight extension before the route's lanes.
+            ahead_m: length of the straight extension after them.
+        """
+        lanes = check_route(lane_map, lane_ids)
+        points = drop_repeated_points(np.vstack([ln.stations_xy_m for ln in lanes]), 0.05)
+        if len(points) < 2:
+            raise MapError(f"map {lane_map.map_id!r}: route {list(lane_ids)} has no length")
+        s_raw = arc_length(points)
+        route_len = float(s_raw[-1])
+        s = np.arange(-back_m, route_len + ahead_m + STATION_SPACING_M / 2, STATION_SPACING_M)
+        xy = _resample_extended(points, s_raw, s)
+        heading = _heading(xy)
+        kappa = _curvature(heading, STATION_SPACING_M)
+        # Lane starts on s: cumulative lane lengths along the chain (joints within 5 cm).
+        starts = np.concatenate([[0.0], np.cumsum([ln.length_m for ln in lanes])])
+        starts *= route_len / max(starts[-1], 1e-9)
+        which = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, len(lanes) - 1)
+        limits = np.array(
+            [np.nan if ln.speed_limit_mps is None else ln.speed_limit_mps for ln in lanes]
+        )
+        partial = cls(
+            lane_ids=tuple(ln.lane_id for ln in lanes),
+            s_m=s,
+            xy_m=xy,
+            heading_rad=heading,
+            kappa_1pm=kappa,
+            left_m=np.full(len(s), 1.8),
+            right_m=np.full(len(s), -1.8),
+            speed_limit_mps=limits[which],
+            route_start_s_m=0.0,
+            route_end_s_m=route_len,
+        )
+        left, right = _corridor(partial, lane_map, lanes, which)
+        return cls(
+            lane_ids=partial.lane_ids,
+            s_m=s,
+            xy_m=xy,
+            heading_rad=heading,
+            kappa_1pm=kappa,
+            left_m=left,
+            right_m=right,
+            speed_limit_mps=partial.speed_limit_mps,
+            route_start_s_m=0.0,
+            route_end_s_m=route_len,
+        )
+
+    @property
+    def length_m(self) -> float:
+        """Arc length from the first station to the last."""
+        return float(self.s_m[-1] - self.s_m[0])
+
+    def project(self, points_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Frenet coordinates (s (N,), l (N,)) of world points (N,2).
+
+        The nearest station gives the segment; s and l are refined along its tangent.
+        Points beyond the ends get s outside the stations' range.
+        """
+        pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
+        _, idx = self._tree.query(pts)
+        idx = np.asarray(idx, dtype=np.int64)
+        d = pts - self.xy_m[idx]
+        h = self.heading_rad[idx]
+        c, sn = np.cos(h), np.sin(h)
+        along = d[:, 0] * c + d[:, 1] * sn
+        lateral = -d[:, 0] * sn + d[:, 1] * c
+        return self.s_m[idx] + along, lateral
+
+    def to_world(self, s_m: FloatArray, l_m: FloatArray) -> FloatArray:
+        """World points (N,2) of Frenet coordinates (N,) each (interpolated, clamped in s)."""
+        s = np.asarray(s_m, dtype=np.float64)
+        x = np.interp(s, self.s_m, self.xy_m[:, 0])
+        y = np.interp(s, self.s_m, self.xy_m[:, 1])
+        h = self.heading_at(s)
+        lat = np.asarray(l_m, dtype=np.float64)
+        return np.stack([x - np.sin(h) * lat, y + np.cos(h) * lat], axis=-1)
+
+    def heading_at(self, s_m: FloatArray) -> FloatArray:
+        """Heading (N,) at arc lengths (N,)."""
+        return np.interp(s_m, self.s_m, np.unwrap(self.heading_rad))
+
+    def kappa_at(self, s_m: FloatArray) -> FloatArray:
+        """Curvature (N,) at arc lengths (N,)."""
+        return np.interp(s_m, self.s_m, self.kappa_1pm)
+
+    def corridor_at(self, s_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(left (N,), right (N,)) corridor edges at arc lengths (N,)."""
+        return np.interp(s_m, self.s_m, self.left_m), np.interp(s_m, self.s_m, self.right_m)
+
+    def speed_limit_at(self, s_m: FloatArray) -> FloatArray:
+        """Route lane speed limit (N,) at arc lengths (N,) (NaN where none)."""
+        idx = np.clip(np.searchsorted(self.s_m, s_m), 0, len(self.s_m) - 1)
+        return self.speed_limit_mps[idx]
+
+
+def check_route(lane_map: LaneMap, lane_ids: Sequence[str]) -> list[Lane]:
+    """The route's lanes; :class:`MapError` if empty, unknown or not chained by successors."""
+    if isinstance(lane_ids, str):
+        raise MapError(f"route lanes must be a sequence of lane ids, got the string {lane_ids!r}")
+    ids = [str(x) for x in lane_ids]
+    if not ids:
+        raise MapError(f"map {lane_map.map_id!r}: the route is empty (no lane ids)")
+    lanes = [lane_map.lane(x) for x in ids]
+    for a, b in itertools.pairwise(lanes):
+        if b.lane_id not in a.successors:
+            raise MapError(
+                f"map {lane_map.map_id!r}: route lane {b.lane_id!r} is not a successor of "
+                f"{a.lane_id!r} (successors: {list(a.successors)})"
+            )
+    return lanes
+
+
+def _resample_extended(points: FloatArray, s_raw: FloatArray, s: FloatArray) -> FloatArray:
+    """Points at arc lengths s along a polyline, straight extensions past both ends."""
+    x = np.interp(s, s_raw, points[:, 0])
+    y = np.interp(s, s_raw, points[:, 1])
+    out = np.stack([x, y], axis=1)
+    d0 = points[1] - points[0]
+    d0 /= np.linalg.norm(d0)
+    d1 = points[-1] - points[-2]
+    d1 /= np.linalg.norm(d1)
+    before = s < 0
+    after = s > s_raw[-1]
+    out[before] = points[0] + np.outer(s[before], d0)
+    out[after] = points[-1] + np.outer(s[after] - s_raw[-1], d1)
+    return out
+
+
+def _heading(xy: FloatArray) -> FloatArray:
+    d = np.gradient(xy, axis=0)
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def _curvature(heading: FloatArray, spacing_m: float) -> FloatArray:
+    kappa = np.gradient(np.unwrap(heading), spacing_m)
+    width = max(1, round(_CURVATURE_SMOOTHING_M / spacing_m))
+    kernel = np.ones(width) / width
+    padded = np.pad(kappa, (width, width), mode="edge")
+    return np.convolve(padded, kernel, mode="same")[width:-width]
+
+
+def _neighbour_chain(lane_map: LaneMap, lane: Lane) -> list[Lane]:
+    """The lane's neighbours in the same direction, left and right, transitively."""
+    out: list[Lane] = []
+    for side in ("left_neighbor", "right_neighbor"):
+        seen = {lane.lane_id}
+        nxt = getattr(lane, side)
+        while nxt is not None and nxt not in seen and nxt in lane_map.lanes:
+            seen.add(nxt)
+            neighbour = lane_map.lanes[nxt]
+            if neighbour.kind in _VEHICLE_LANES:
+                out.append(neighbour)
+            nxt = getattr(neighbour, side)
+    return out
+
+
+def _corridor(
+    ref: ReferenceLine, lane_map: LaneMap, lanes: list[Lane], which: np.ndarray
+) -> tuple[FloatArray, FloatArray]:
+    """Corridor edges (M,) each: the route lanes' and their neighbours' boundaries."""
+    s = ref.s_m
+    left = np.full(len(s), -np.inf)
+    right = np.full(len(s), np.inf)
+    members: dict[str, Lane] = {}
+    for lane in lanes:
+        members[lane.lane_id] = lane
+        for n in _neighbour_chain(lane_map, lane):
+            members.setdefault(n.lane_id, n)
+    for lane in members.values():
+        s_c, l_c = ref.project(lane.stations_xy_m)
+        if np.abs(l_c).min() > _CORRIDOR_MAX_OFFSET_M:
+            continue
+        # Stations the lane covers (a little past its ends: joints leave cm gaps).
+        inside = (s >= s_c.min() - _JOINT_SLACK_M) & (s <= s_c.max() + _JOINT_SLACK_M)
+        if not inside.any():
+            continue
+        edges = []
+        for boundary in (lane.stations_left_m, lane.stations_right_m):
+            s_b, l_b = ref.project(boundary)
+            order = np.argsort(s_b)
+            edges.append(np.interp(s[inside], s_b[order], l_b[order]))
+        lane_left, lane_right = np.maximum(edges[0], edges[1]), np.minimum(edges[0], edges[1])
+        left[inside] = np.maximum(left[inside], lane_left)
+        right[inside] = np.minimum(right[inside], lane_right)
+    # Where no lane covers a station (the extensions), hold the route lane's edges.
+    route_cover = np.isfinite(left) & np.isfinite(right) & (left > right)
+    if not route_cover.any():
+        half = np.mean([np.median(ln.width_m) for ln in lanes]) / 2
+        return np.full(len(s), half), np.full(len(s), -half)
+    idx = np.flatnonzero(route_cover)
+    left = np.interp(s, s[idx], left[idx])
+    right = np.interp(s, s[idx], right[idx])
+    return np.maximum(left, 0.5), np.minimum(right, -0.5)
+
+
+def _lanes_at(lane_map: LaneMap, xy: FloatArray, heading: float) -> list[str]:
+    """Vehicle lanes whose polygon holds the point and whose direction matches the heading."""
+    import shapely
+
+    hits = lane_map.tree.query(shapely.Point(float(xy[0]), float(xy[1])), predicate="intersects")
+    out = []
+    for i in np.asarray(hits, dtype=np.int64):
+        lane = lane_map.lanes[lane_map.lane_ids[i]]
+        if lane.kind not in _VEHICLE_LANES:
+            continue
+        k = int(np.argmin(np.linalg.norm(lane.stations_xy_m - xy, axis=1)))
+        k = min(k, len(lane.stations_xy_m) - 2)
+        d = lane.stations_xy_m[k + 1] - lane.stations_xy_m[k]
+        if abs(wrap_angle(np.arctan2(d[1], d[0]) - heading)) <= _ROUTE_HEADING_TOL_RAD:
+            out.append(lane.lane_id)
+    return out
+
+
+def _lateral_distance(lane: Lane, xy: FloatArray) -> float:
+    return float(np.min(np.linalg.norm(lane.stations_xy_m - xy, axis=1)))
+
+
+def _walks_to(lane_map: LaneMap, start: str, targets: set[str]) -> list[list[str]]:
+    """All shortest successor walks (excluding ``start``) that end in a lane of ``targets``."""
+    frontier: list[list[str]] = [[start]]
+    for _ in range(_ROUTE_WALK_DEPTH):
+        found: list[list[str]] = []
+        nxt: list[list[str]] = []
+        for walk in frontier:
+            for succ in lane_map.lanes[walk[-1]].successors:
+                if succ in walk:
+                    continue
+                (found if succ in targets else nxt).append([*walk, succ])
+        if found:
+            return [w[1:] for w in found]
+        frontier = nxt
+    return []
+
+
+def _straightest_successor(lane_map: LaneMap, lane: Lane) -> str | None:
+    if not lane.successors:
+        return None
+    end_heading = _heading(lane.stations_xy_m)[-1]
+
+    def turn(succ: str) -> float:
+        h = _heading(lane_map.lanes[succ].stations_xy_m)
+        return abs(float(wrap_angle(h[min(len(h) - 1, 10)] - end_heading)))
+
+    return min(lane.successors, key=turn)
+
+
+def route_from_log(scene: Scene, t_index: int, min_length_m: float = 200.0) -> tuple[str, ...]:
+    """The SDV's route lanes from its recorded future (see the module docstring).
+
+    Args:
+        scene: a scene with an SDV.
+        t_index: the current step.
+        min_length_m: the route is extended along the straightest successors until it
+            reaches this far past the SDV (or the map ends).
+
+    Raises:
+        SceneError: no SDV, the SDV is not observed at ``t_index`` or is on no lane.
+    """
+    if scene.sdv_id is None:
+        raise SceneError(f"scene {scene.scene_id!r} has no SDV: pass route_lanes")
+    t = scene.check_t_index(t_index)
+    track = scene.track(scene.sdv_id)
+    if not track.valid[t]:
+        raise SceneError(f"scene {scene.scene_id!r}: the SDV is not observed at t_index {t}")
+    lane_map = scene.map
+    here = _lanes_at(lane_map, track.xy_m[t], float(track.heading_rad[t]))
+    if not here:
+        raise SceneError(
+            f"scene {scene.scene_id!r}: the SDV at {track.xy_m[t].round(2).tolist()} "
+            f"(t_index {t}) is on no lane in its direction; pass route_lanes"
+        )
+    xy0 = track.xy_m[t]
+    current = min(here, key=lambda lid: _lateral_distance(lane_map.lanes[lid], xy0))
+    future = [
+        set(_lanes_at(lane_map, track.xy_m[k], float(track.heading_rad[k])))
+        for k in range(t + 1, scene.num_steps)
+        if track.valid[k]
+    ]
+    # Where lanes overlap (a fork's first metres), the lane holding more of the future wins.
+    votes = Counter(lane_id for cands in future for lane_id in cands)
+    route = [current]
+    for cands in future:
+        if not cands or current in cands:
+            continue
+        walks = _walks_to(lane_map, current, cands)
+        if not walks:
+            continue  # a lane change or leaving the map: stay on the chain
+        best: list[str] = max(walks, key=lambda w: votes[w[-1]])
+        route += best
+        current = route[-1]
+    # Extend ahead until long enough past the SDV.
+    ahead = -_s_on_lane(lane_map.lanes[route[0]], xy0)
+    ahead += sum(lane_map.lanes[lid].length_m for lid in route)
+    while ahead < min_length_m:
+        succ = _straightest_successor(lane_map, lane_map.lanes[route[-1]])
+        if succ is None or succ in route:
+            break
+        route.append(succ)
+        ahead += lane_map.lanes[succ].length_m
+    # One predecessor, so that the frame covers what is just behind the SDV.
+    first = lane_map.lanes[route[0]]
+    preds = [
+        p
+        for p in first.predecessors
+        if p not in route and p in lane_map.lanes and first.lane_id in lane_map.lanes[p].successors
+    ]
+    if preds and _s_on_lane(first, xy0) < 30.0:
+        route.insert(0, preds[0])
+    return tuple(route)
+
+
+def _s_on_lane(lane: Lane, xy: FloatArray) -> float:
+    k = int(np.argmin(np.linalg.norm(lane.stations_xy_m - xy, axis=1)))
+    return float(lane.stations_s_m[k])

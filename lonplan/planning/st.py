@@ -1,0 +1,358 @@
+"""ST footprints of moving actors on the ego's path, yield / overtake decisions, s-bounds.
+
+Footprints. For each timed trajectory (``CostMap.trajectories``) and each speed QP time t,
+the actor's box (its length and width, at its interpolated pose) is expressed in the ego
+path's Frenet frame (its corners' arc length and offset) and clipped to the ego's corridor
+``|l| <= w_ego/2 + corridor_margin``; the clipped polygon's range of arc length is the
+footprint ``[s_lo(t), s_hi(t)]`` (empty when the box misses the corridor). The early and
+late profiles of a trajectory (its timing brackets) are projected the same way and joined
+(the hull of the intervals at each t), so that the uncertain timing widens the footprint
+along t. Times past a profile's last sample have no footprint from it.
+
+Decision rule (no DP; decided once per footprint, before the QP):
+
+- ALONGSIDE: the footprint overlaps the ego's own extent at t = 0 (``s_lo(0) <= L/2`` and
+  ``s_hi(0) >= -L/2``): a car beside the ego, brushing its corridor margin. The speed QP
+  cannot resolve it (neither behind nor ahead is reachable); it is left to the path QP's
+  occupancy cost.
+- IGNORE: every part of the footprint lies behind the ego's rear (``s_hi < -L/2``), or the
+  trajectory's probability is below ``p_ignore``.
+- OVERTAKE: the ego's free profile (jerk-limited acceleration towards v_ref, no actors)
+  stays ahead of the footprint by twice the minimum gap at every time the footprint
+  exists: the ego would pass first without speeding up. Constraint ``s(t) >= s_hi(t) + L/2
+  + min_gap``.
+- YIELD: otherwise. Constraint ``s(t) <= s_lo(t) - L/2 - min_gap`` at the footprint's
+  times; since v >= 0 this also keeps the ego behind it before it arrives.
+
+Hard or soft. A trajectory with probability >= ``p_hard`` is a hard bound; below, a soft
+one whose slack costs ``p (w_slack sigma^2 + w_slack_linear sigma)``. Every yield also adds
+the following headway softly: ``s + headway v <= s_lo - L/2 - min_gap`` (weight p, 1 for hard
+ones). Per time step the QP has one soft upper and one soft lower row: the tightest soft
+bound at that step and the probability of the actor that set it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from lonplan.geometry import FloatArray, box_corners
+from lonplan.planning.config import SpeedQPConfig, VehicleLimits
+from lonplan.planning.result import Decision
+from lonplan.timing import TimedTrajectory
+
+_MIN_WEIGHT = 1e-2  # slack weight floor (times w_slack) where a row binds nothing
+
+
+@dataclass(frozen=True, eq=False)
+class EgoPath:
+    """The planned path as a polyline with its own Frenet frame (arc length, offset).
+
+    Attributes:
+        arc_m: (n,) arc length from the ego (0 at the ego).
+        xy_m: (n,2) positions.
+        heading_rad: (n,) headings.
+    """
+
+    arc_m: FloatArray = field(repr=False)
+    xy_m: FloatArray = field(repr=False)
+    heading_rad: FloatArray = field(repr=False)
+    _tree: cKDTree = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_tree", cKDTree(self.xy_m))
+
+    @property
+    def length_m(self) -> float:
+        """Arc length of the path."""
+        return float(self.arc_m[-1])
+
+    def project(self, points_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(arc (...,), offset (...,)) of world points (..., 2)."""
+        pts = np.asarray(points_m, dtype=np.float64)
+        flat = pts.reshape(-1, 2)
+        _, idx = self._tree.query(flat)
+        idx = np.asarray(idx, dtype=np.int64)
+        d = flat - self.xy_m[idx]
+        h = self.heading_rad[idx]
+        c, s = np.cos(h), np.sin(h)
+        arc = self.arc_m[idx] + d[:, 0] * c + d[:, 1] * s
+        off = -d[:, 0] * s + d[:, 1] * c
+        return arc.reshape(pts.shape[:-1]), off.reshape(pts.shape[:-1])
+
+
+@dataclass(frozen=True, eq=False)
+class STFootprint:
+    """Where one timed trajectory (with its brackets) occupies the ego's path over time.
+
+    Attributes:
+        actor_id: the actor.
+        index: which of the actor's trajectories.
+        probability: the trajectory's probability.
+        present: (T,) the footprint exists at the speed QP's step.
+        s_lo_m / s_hi_m: (T,) its arc-length range on the ego's path (NaN where absent).
+    """
+
+    actor_id: str
+    index: int
+    probability: float
+    present: np.ndarray = field(repr=False)
+    s_lo_m: FloatArray = field(repr=False)
+    s_hi_m: FloatArray = field(repr=False)
+
+
+def _poses(traj: TimedTrajectory, times_s: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Interpolated (T,2) centers, (T,) headings and (T,) validity at the QP's times."""
+    t = traj.t_s - traj.t_s[0]
+    xy = np.stack([np.interp(times_s, t, traj.xy_m[:, k]) for k in range(2)], axis=1)
+    heading = np.interp(times_s, t, np.unwrap(traj.heading_rad))
+    valid = times_s <= t[-1] + 1e-9
+    return xy, heading, valid
+
+
+def _clip_to_strip(
+    s: FloatArray, off: FloatArray, half_width_m: float
+) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Arc-length range (T,) of convex quads (T,4) clipped to ``|offset| <= half_width``."""
+    inside = np.abs(off) <= half_width_m
+    lo = np.where(inside, s, np.inf).min(axis=1)
+    hi = np.where(inside, s, -np.inf).max(axis=1)
+    s1, o1 = np.roll(s, -1, axis=1), np.roll(off, -1, axis=1)
+    for c in (-half_width_m, half_width_m):
+        crosses = (off - c) * (o1 - c) < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = (c - off) / (o1 - off)
+        sc = np.where(crosses, s + frac * (s1 - s), np.nan)
+        lo = np.fmin(lo, np.where(crosses, sc, np.inf).min(axis=1))
+        hi = np.fmax(hi, np.where(crosses, sc, -np.inf).max(axis=1))
+    hit = np.isfinite(lo) & np.isfinite(hi)
+    return lo, hi, hit
+
+
+def st_footprints(
+    path: EgoPath,
+    trajectories: Mapping[str, Sequence[TimedTrajectory]],
+    times_s: FloatArray,
+    half_width_m: float,
+    skip: frozenset[str] = frozenset(),
+) -> list[STFootprint]:
+    """Footprints of every trajectory that meets the ego's corridor (see the module docstring).
+
+    Args:
+        path: the ego's planned path.
+        trajectories: actor id -> timed trajectories.
+        times_s: (T,) the speed QP's times from 0.
+        half_width_m: half width of the ego's corridor (its half width plus the margin).
+        skip: actor ids left out (the SDV, static actors handled as bounds or fences).
+    """
+    out = []
+    reach = path.length_m
+    for actor_id, trajs in trajectories.items():
+        if actor_id in skip:
+            continue
+        for index, traj in enumerate(trajs):
+            lo = np.full(len(times_s), np.inf)
+            hi = np.full(len(times_s), -np.inf)
+            for prof in (traj, traj.early, traj.late):
+                if prof is None:
+                    continue
+                xy, heading, valid = _poses(prof, times_s)
+                radius = np.hypot(prof.length_m, prof.width_m) / 2 + half_width_m
+                dist, _ = path._tree.query(xy)
+                near = valid & (np.asarray(dist) <= radius + 1.0)
+                if not near.any():
+                    continue
+                corners = box_corners(xy[near], heading[near], prof.length_m, prof.width_m)
+                s, off = path.project(corners)
+                p_lo, p_hi, hit = _clip_to_strip(s, off, half_width_m)
+                hit &= (p_hi >= -reach) & (p_lo <= reach)
+                idx = np.flatnonzero(near)[hit]
+                lo[idx] = np.minimum(lo[idx], p_lo[hit])
+                hi[idx] = np.maximum(hi[idx], p_hi[hit])
+            present = np.isfinite(lo)
+            if present.any():
+                out.append(
+                    STFootprint(
+                        actor_id,
+                        index,
+                        float(traj.probability),
+                        present,
+                        np.where(present, lo, np.nan),
+                        np.where(present, hi, np.nan),
+                    )
+                )
+    return out
+
+
+def free_profile(
+    v0_mps: float,
+    a0_mps2: float,
+    arc_m: FloatArray,
+    v_ref_along_mps: FloatArray,
+    num_steps: int,
+    dt_s: float,
+    limits: VehicleLimits,
+    comfort_mps2: float = 1.5,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(s, v, a) (T,) of the ego without actors: jerk-limited tracking of v_ref.
+
+    The acceleration steers towards ``clip(v_ref(s) - v, -comfort, comfort)`` (gain 1 / s)
+    within the jerk limits, ``v_ref`` read along the path at the profile's own position;
+    speed stays >= 0.
+
+    Args:
+        v0_mps: the ego's speed now.
+        a0_mps2: its acceleration now.
+        arc_m: (n,) arc length of the path's knots.
+        v_ref_along_mps: (n,) reference speed at the knots.
+        num_steps: T.
+        dt_s: the step.
+        limits: jerk and acceleration limits.
+        comfort_mps2: largest acceleration and deceleration it asks for.
+    """
+    n = num_steps
+    s, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
+    v[0] = max(v0_mps, 0.0)
+    a[0] = float(np.clip(a0_mps2, limits.a_min_mps2, limits.a_max_mps2))
+    j_lo, j_hi = limits.jerk_min_mps3 * dt_s, limits.jerk_max_mps3 * dt_s
+    for k in range(n - 1):
+        v_ref = float(np.interp(s[k], arc_m, v_ref_along_mps))
+        target = min(max(v_ref - v[k], -comfort_mps2), comfort_mps2)
+        a[k + 1] = a[k] + min(max(target - a[k], j_lo), j_hi)
+        v[k + 1] = v[k] + (a[k] + a[k + 1]) / 2 * dt_s
+        if v[k + 1] < 0:
+            v[k + 1], a[k + 1] = 0.0, 0.0
+        s[k + 1] = s[k] + (v[k] + v[k + 1]) / 2 * dt_s
+    return s, v, a
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedBounds:
+    """The s-bounds of the speed QP (T,) each and the decisions behind them.
+
+    Attributes:
+        hard_lower_m / hard_upper_m: hard bounds (``-inf`` / ``inf`` where none).
+        soft_lower_m / soft_upper_m: soft bounds (the upper one with the headway term).
+        w2_lower / w2_upper / w1_lower / w1_upper: slack weights.
+        decisions: (actor id, trajectory index) -> decision.
+    """
+
+    hard_lower_m: FloatArray = field(repr=False)
+    hard_upper_m: FloatArray = field(repr=False)
+    soft_lower_m: FloatArray = field(repr=False)
+    soft_upper_m: FloatArray = field(repr=False)
+    w2_lower: FloatArray = field(repr=False)
+    w2_upper: FloatArray = field(repr=False)
+    w1_lower: FloatArray = field(repr=False)
+    w1_upper: FloatArray = field(repr=False)
+    decisions: dict[tuple[str, int], Decision]
+
+    def relaxed(self, config: SpeedQPConfig, keep_upper_m: FloatArray) -> SpeedBounds:
+        """The hard actor bounds moved to the soft rows (weight ``relax_weight``).
+
+        ``keep_upper_m`` (T,): the hard upper bounds that stay (stop fences, path end).
+        """
+        w2 = config.w_slack * config.relax_weight
+        w1 = config.w_slack_linear * config.relax_weight
+        hard_up = np.isfinite(self.hard_upper_m) & (self.hard_upper_m < keep_upper_m)
+        soft_up = np.where(
+            hard_up, np.minimum(self.soft_upper_m, self.hard_upper_m), self.soft_upper_m
+        )
+        hard_lo = np.isfinite(self.hard_lower_m)
+        soft_lo = np.where(
+            hard_lo, np.maximum(self.soft_lower_m, self.hard_lower_m), self.soft_lower_m
+        )
+        return SpeedBounds(
+            hard_lower_m=np.full_like(self.hard_lower_m, -np.inf),
+            hard_upper_m=keep_upper_m.copy(),
+            soft_lower_m=soft_lo,
+            soft_upper_m=soft_up,
+            w2_lower=np.where(hard_lo, w2, self.w2_lower),
+            w2_upper=np.where(hard_up, w2, self.w2_upper),
+            w1_lower=np.where(hard_lo, w1, self.w1_lower),
+            w1_upper=np.where(hard_up, w1, self.w1_upper),
+            decisions=self.decisions,
+        )
+
+
+def speed_bounds(
+    footprints: list[STFootprint],
+    s_free_m: FloatArray,
+    ego_length_m: float,
+    fences_upper_m: FloatArray,
+    path_end_m: float,
+    config: SpeedQPConfig,
+) -> SpeedBounds:
+    """Decide every footprint and assemble the QP's s-bounds (see the module docstring).
+
+    Args:
+        footprints: from :func:`st_footprints`.
+        s_free_m: (T,) the ego's free profile.
+        ego_length_m: L.
+        fences_upper_m: (T,) upper bounds of s from stop fences (hard, and with the
+            headway added softly).
+        path_end_m: the ego's center must stay at or before this (hard).
+        config: the speed QP's configuration.
+    """
+    n = len(s_free_m)
+    half = ego_length_m / 2
+    gap = config.min_gap_m
+    hard_up = np.minimum(fences_upper_m, path_end_m).astype(np.float64)
+    hard_lo = np.full(n, -np.inf)
+    soft_up = fences_upper_m.astype(np.float64).copy()
+    soft_lo = np.full(n, -np.inf)
+    p_up = np.where(np.isfinite(soft_up), 1.0, _MIN_WEIGHT)
+    p_lo = np.full(n, _MIN_WEIGHT)
+    decisions: dict[tuple[str, int], Decision] = {}
+    for fp in footprints:
+        key = (fp.actor_id, fp.index)
+        if fp.probability < config.p_ignore:
+            decisions[key] = Decision.IGNORE
+            continue
+        m = fp.present.copy()
+        if m[0] and fp.s_lo_m[0] <= half and fp.s_hi_m[0] >= -half:
+            decisions[key] = Decision.ALONGSIDE
+            continue
+        if (fp.s_hi_m[m] < -half).all():
+            decisions[key] = Decision.IGNORE
+            continue
+        m[0] = False
+        if not m.any():
+            decisions[key] = Decision.IGNORE
+            continue
+        hard = fp.probability >= config.p_hard
+        weight = 1.0 if hard else fp.probability
+        ahead = s_free_m[m] - half - 2 * gap >= fp.s_hi_m[m]
+        if ahead.all():
+            decisions[key] = Decision.OVERTAKE
+            bound = np.full(n, -np.inf)
+            bound[m] = fp.s_hi_m[m] + half + gap
+            if hard:
+                hard_lo = np.maximum(hard_lo, bound)
+            else:
+                tighter = bound > soft_lo
+                soft_lo = np.where(tighter, bound, soft_lo)
+                p_lo = np.where(tighter, weight, p_lo)
+            continue
+        decisions[key] = Decision.YIELD
+        bound = np.full(n, np.inf)
+        bound[m] = fp.s_lo_m[m] - half - gap
+        if hard:
+            hard_up = np.minimum(hard_up, bound)
+        tighter = bound < soft_up
+        soft_up = np.where(tighter, bound, soft_up)
+        p_up = np.where(tighter, weight, p_up)
+    return SpeedBounds(
+        hard_lower_m=hard_lo,
+        hard_upper_m=hard_up,
+        soft_lower_m=soft_lo,
+        soft_upper_m=soft_up,
+        w2_lower=config.w_slack * p_lo,
+        w2_upper=config.w_slack * p_up,
+        w1_lower=config.w_slack_linear * p_lo,
+        w1_upper=config.w_slack_linear * p_up,
+        decisions=decisions,
+    )
