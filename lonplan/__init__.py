@@ -4,6 +4,10 @@ The public face; see DESIGN.md for the data flow.
 """
 
 from lonplan.config import HORIZONS_S, PATHS_PAPER, PathConfig
+
+# The function shadows its module's name in the package (import lonplan.costmap's names with
+# ``from lonplan.costmap import ...``); it needs no torch, so it is imported eagerly.
+from lonplan.costmap import CostMap, costmap
 from lonplan.errors import (
     CheckpointError,
     ConfigError,
@@ -45,6 +49,7 @@ __all__ = [
     "ActorState",
     "CheckpointError",
     "ConfigError",
+    "CostMap",
     "DataFormatError",
     "Lane",
     "LaneKind",
@@ -62,6 +67,7 @@ __all__ = [
     "Track",
     "TrajectoryMixture",
     "candidate_paths",
+    "costmap",
     "find_sources",
     "iter_scenes",
     "load_model",

@@ -28,9 +28,13 @@ not serve (pedestrians, cyclists, static objects and vehicles without candidate 
 LON): Monte Carlo over ``mc_samples`` sampled trajectories
 (:func:`lonplan.grid.sample_trajectories`; one generator per actor seeded by ``seed`` and the
 actor id, so that results repeat). ``occupancy`` is the share of samples whose swept
-footprint over the horizon touches the cell (:func:`lonplan.grid.mixture_occupancy`), and
-bin b's layer the share whose footprint swept over the steps of ``[t_b, t_b+1]`` does (the
-last step at or before ``t_b`` to the first at or after ``t_b+1``). Actors the chosen
+footprint over the horizon touches the cell (as :func:`lonplan.grid.mixture_occupancy`), and
+bin b's layer the share whose footprint swept from the step nearest ``t_b`` to the step
+nearest ``t_b+1`` does (:func:`lonplan.grid.swept_footprint_share_by_span`: both from one
+rasterization). Footprints are swept every ``MC_STEP_S`` = 0.5 s (the steps nearest to
+multiples of it and to the bin edges), not at every step of the mixture: the hull of two
+footprints 0.5 s apart covers the motion between them up to a sliver on tight curves
+(7 cm at 8 m/s and 0.3 rad/s). Actors the chosen
 predictor leaves out go to the UKF (:class:`UKFPredictor`); those the UKF cannot filter
 (fewer than ``min_history_steps`` observations) to constant velocity. ``served_by`` says
 which predictor served each actor.
@@ -44,7 +48,8 @@ of the mode's covariance along the direction of motion (the late one never moves
 These mixture profiles are for consumers; the mixture layers come from Monte Carlo.
 
 Speed. Each actor's layers are computed on a window of the big grid (the cells its cells,
-samples or footprints can touch, plus one cell) and multiplied into the product there; the
+samples or footprints can touch, plus one cell; for path occupancy one window for the lane
+cells and one for the timed paths) and multiplied into the product there; the
 rasterizers are vectorized over polygons and samples (no loop over cells or samples). The
 window's cells are the big grid's cells, so the result equals per-actor rasterization on
 the whole grid (checked in the tests).
@@ -87,7 +92,7 @@ from lonplan.grid import (
     rasterize_convex,
     sample_trajectories,
     swept_footprint_grid,
-    swept_footprint_share,
+    swept_footprint_share_by_span,
 )
 from lonplan.map.lane_map import LaneMap
 from lonplan.predictors.mixture import TrajectoryMixture
@@ -413,13 +418,22 @@ def costmap(
     for actor_id in ids:
         geom = _geometry(predictions[actor_id], edges, k_paths, mc_samples, _rng(seed, actor_id))
         trajectories[actor_id] = geom.trajectories
-        window = _window(spec, geom.lo_m, geom.hi_m)
-        if window is None:
+        if geom.occupancy is None:  # a mixture: both layers from one pass on one window
+            window = _window(spec, geom.lo_m, geom.hi_m)
+            if window is not None:
+                sub, rows, cols = window
+                occ, by_time = _mixture_layers(geom, sub)
+                free[rows, cols] *= 1.0 - occ
+                free_by_time[:, rows, cols] *= 1.0 - by_time
             continue
-        win_spec, rows, cols = window
-        occ, by_time = _rasterize(geom, win_spec)
-        free[rows, cols] *= 1.0 - occ
-        free_by_time[:, rows, cols] *= 1.0 - by_time
+        window = _window(spec, geom.lo_m, geom.hi_m)  # the lane cells and the footprint
+        if window is not None:
+            sub, rows, cols = window
+            free[rows, cols] *= 1.0 - _path_occupancy(geom, sub)
+        window = _window(spec, geom.time_lo_m, geom.time_hi_m)  # the timed paths' footprints
+        if window is not None and geom.weights is not None and len(geom.weights):
+            sub, rows, cols = window
+            free_by_time[:, rows, cols] *= 1.0 - _path_by_time(geom, sub)
     return CostMap(
         spec=spec,
         occupancy=np.clip(1.0 - free, 0.0, 1.0),
@@ -523,11 +537,14 @@ class _Geometry:
     Path occupancy: ``occupancy`` (the prediction), ``box_m`` (4, 2) current footprint,
     ``bin_centers_m`` (J B, Q, 2) / ``bin_headings_rad`` (J B, Q) the footprints swept in each
     bin by each of J paths, ``weights`` (J,). Mixtures: ``centers_m`` (N, T+1, 2),
-    ``headings_rad`` (N, T+1) samples and ``bin_steps`` (B, 2) first and last step per bin.
+    ``headings_rad`` (N, T'+1) samples at the swept steps and ``bin_edges`` (B+1,) the step
+    nearest to each bin edge.
     """
 
     lo_m: FloatArray
     hi_m: FloatArray
+    time_lo_m: FloatArray
+    time_hi_m: FloatArray
     length_m: float
     width_m: float
     num_bins: int
@@ -539,7 +556,7 @@ class _Geometry:
     weights: FloatArray | None = None
     centers_m: FloatArray | None = None
     headings_rad: FloatArray | None = None
-    bin_steps: npt.NDArray[np.int64] | None = None
+    bin_edges: npt.NDArray[np.int64] | None = None
 
 
 def _geometry(
@@ -588,13 +605,16 @@ def _path_geometry(occ: PathOccupancy, edges: FloatArray, k_paths: int) -> _Geom
         centers = np.concatenate([_pad_poses(c, q) for c, _ in poses])  # (J B, Q, 2)
         headings = np.concatenate([_pad_poses(h, q) for _, h in poses])
         weights = np.array([tr.probability for tr in trajs], dtype=np.float64)
-        points.append(_grow(centers.reshape(-1, 2), length, width))
+        swept = _grow(centers.reshape(-1, 2), length, width)
     else:
         centers, headings, weights = np.zeros((0, 1, 2)), np.zeros((0, 1)), np.zeros(0)
+        swept = box
     allp = np.concatenate(points)
     return _Geometry(
         lo_m=allp.min(0),
         hi_m=allp.max(0),
+        time_lo_m=swept.min(0),
+        time_hi_m=swept.max(0),
         length_m=length,
         width_m=width,
         num_bins=b,
@@ -656,21 +676,30 @@ def _mixture_geometry(
     times = np.concatenate([[0.0], mix.times_s[mix.times_s <= horizon + _TIME_EPS_S]])
     steps = _mc_steps(times, edges)
     centers, headings, times = centers[:, steps], headings[:, steps], times[steps]
-    last = len(times) - 1
-    first_step = np.searchsorted(times, edges[:-1] + _TIME_EPS_S, side="right") - 1
-    last_step = np.searchsorted(times, edges[1:] - _TIME_EPS_S, side="left")
-    bin_steps = np.stack([np.clip(first_step, 0, last), np.clip(last_step, 0, last)], axis=1)
     grown = _grow(centers.reshape(-1, 2), mix.length_m, mix.width_m)
+    lo, hi = grown.min(0), grown.max(0)
     return _Geometry(
-        lo_m=grown.min(0),
-        hi_m=grown.max(0),
+        lo_m=lo,
+        hi_m=hi,
+        time_lo_m=lo,
+        time_hi_m=hi,
         length_m=mix.length_m,
         width_m=mix.width_m,
         num_bins=len(edges) - 1,
         trajectories=mode_trajectories(mix, horizon),
         centers_m=centers,
         headings_rad=headings,
-        bin_steps=bin_steps.astype(np.int64),
+        bin_edges=_nearest(times, edges),
+    )
+
+
+def _nearest(times: FloatArray, marks: FloatArray) -> npt.NDArray[np.int64]:
+    """Index of the time nearest to each mark (the earlier one on a tie); times increasing."""
+    if len(times) == 1:
+        return np.zeros(len(marks), dtype=np.int64)
+    right = np.clip(np.searchsorted(times, marks), 1, len(times) - 1)
+    return np.where(marks - times[right - 1] <= times[right] - marks, right - 1, right).astype(
+        np.int64
     )
 
 
@@ -681,36 +710,42 @@ def _mc_steps(times: FloatArray, edges: FloatArray) -> npt.NDArray[np.int64]:
     """
     marks = np.union1d(np.arange(0.0, times[-1] + MC_STEP_S, MC_STEP_S), edges)
     marks = marks[marks <= times[-1] + MC_STEP_S / 2]
-    right = np.clip(np.searchsorted(times, marks), 1, len(times) - 1) if len(times) > 1 else None
-    if right is None:
-        return np.zeros(1, dtype=np.int64)
-    nearest = np.where(marks - times[right - 1] <= times[right] - marks, right - 1, right)
-    return np.union1d(nearest, [0, len(times) - 1]).astype(np.int64)
+    return np.union1d(_nearest(times, marks), [0, len(times) - 1]).astype(np.int64)
 
 
 def _rasterize(geom: _Geometry, spec: GridSpec) -> tuple[FloatArray, FloatArray]:
     """(H, W) occupancy and (B, H, W) per-bin occupancy of one actor on ``spec``."""
-    by_time = np.zeros((geom.num_bins, *spec.shape))
-    if geom.occupancy is not None:
-        assert geom.box_m is not None and geom.weights is not None
-        assert geom.bin_centers_m is not None and geom.bin_headings_rad is not None
-        occ = path_occupancy_grid(spec, geom.occupancy).p
-        np.maximum(occ, rasterize_convex(spec, geom.box_m[None], union=True), out=occ)
-        if len(geom.weights):
-            masks = swept_footprint_grid(
-                spec, geom.bin_centers_m, geom.bin_headings_rad, geom.length_m, geom.width_m
-            ).reshape(len(geom.weights), geom.num_bins, *spec.shape)
-            by_time = np.minimum(np.einsum("j,jbhw->bhw", geom.weights, masks), 1.0)
-        return occ, by_time
+    if geom.occupancy is None:
+        return _mixture_layers(geom, spec)
+    return _path_occupancy(geom, spec), _path_by_time(geom, spec)
+
+
+def _path_occupancy(geom: _Geometry, spec: GridSpec) -> FloatArray:
+    """(H, W): the lane cells' largest p, 1 on the current footprint."""
+    assert geom.occupancy is not None and geom.box_m is not None
+    occ = path_occupancy_grid(spec, geom.occupancy).p
+    return np.maximum(occ, rasterize_convex(spec, geom.box_m[None], union=True), out=occ)
+
+
+def _path_by_time(geom: _Geometry, spec: GridSpec) -> FloatArray:
+    """(B, H, W): per bin, the sum of the probabilities of the timed paths covering a cell."""
+    assert geom.weights is not None
+    assert geom.bin_centers_m is not None and geom.bin_headings_rad is not None
+    if not len(geom.weights):
+        return np.zeros((geom.num_bins, *spec.shape))
+    masks = swept_footprint_grid(
+        spec, geom.bin_centers_m, geom.bin_headings_rad, geom.length_m, geom.width_m
+    ).reshape(len(geom.weights), geom.num_bins, *spec.shape)
+    return np.minimum(np.einsum("j,jbhw->bhw", geom.weights, masks), 1.0)
+
+
+def _mixture_layers(geom: _Geometry, spec: GridSpec) -> tuple[FloatArray, FloatArray]:
+    """(H, W) and (B, H, W) shares of the Monte Carlo samples, from one rasterization."""
     assert geom.centers_m is not None and geom.headings_rad is not None
-    assert geom.bin_steps is not None
-    c, hd = geom.centers_m, geom.headings_rad
-    occ = swept_footprint_share(spec, c, hd, geom.length_m, geom.width_m)
-    for b, (lo, hi) in enumerate(geom.bin_steps.tolist()):
-        by_time[b] = swept_footprint_share(
-            spec, c[:, lo : hi + 1], hd[:, lo : hi + 1], geom.length_m, geom.width_m
-        )
-    return occ, by_time
+    assert geom.bin_edges is not None
+    return swept_footprint_share_by_span(
+        spec, geom.centers_m, geom.headings_rad, geom.length_m, geom.width_m, geom.bin_edges
+    )
 
 
 def _window(

@@ -556,8 +556,12 @@ def _swept_runs(
     headings_rad: FloatArray,
     length_m: float,
     width_m: float,
+    per_pair: bool = False,
 ) -> tuple[IntArray, IntArray, IntArray, IntArray]:
-    """Runs of the hulls of consecutive footprints, owned by their trajectory (index into N)."""
+    """Runs of the hulls of consecutive footprints, owned by their trajectory (index into N).
+
+    With ``per_pair`` the owner is the hull's index ``n (T - 1) + k`` (steps k, k + 1).
+    """
     t = headings_rad.shape[1]
     uv = spec.to_grid(centers_m)  # (N, T, 2)
     rel = headings_rad - spec.rotation_rad
@@ -575,7 +579,7 @@ def _swept_runs(
         pair_heading.shape[1],
         lambda s: _pair_axes(pair_uv[..., s], pair_heading[:, s], *half),
     )
-    return poly // max(t - 1, 1), row, lo, hi
+    return (poly if per_pair else poly // max(t - 1, 1)), row, lo, hi
 
 
 def _check_trajectories(
@@ -642,6 +646,68 @@ def swept_footprint_share(
     group, lo, hi = _merge_runs(owner, row, lo, hi, spec)
     counts = _paint(np.zeros_like(group), group % spec.height, lo, hi, 1, spec)[0]
     return counts / len(c)
+
+
+def swept_footprint_share_by_span(
+    spec: GridSpec,
+    centers_m: npt.ArrayLike,
+    headings_rad: npt.ArrayLike,
+    length_m: float,
+    width_m: float,
+    span_edges: npt.ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    """Shares swept over all the steps and over consecutive spans of them, in one pass.
+
+    The hulls of consecutive footprints are rasterized once; span s holds the hulls of the
+    step pairs (k, k + 1) with ``span_edges[s] <= k < span_edges[s + 1]``, so the spans'
+    sweeps partition the whole sweep. A span of one step (equal edges) holds that step's
+    footprints.
+
+    Args:
+        spec: the grid.
+        centers_m: (N, T, 2) footprint centres.
+        headings_rad: (N, T) footprint headings.
+        length_m: footprint length.
+        width_m: footprint width.
+        span_edges: (S+1,) non-decreasing step indices in [0, T - 1].
+
+    Returns:
+        (H, W) share of the N trajectories whose sweep over all T steps touches each cell
+        (as :func:`swept_footprint_share`) and (S, H, W) the share within each span.
+    """
+    c, hd = _check_trajectories(centers_m, headings_rad, length_m, width_m)
+    n, t = hd.shape
+    edges = np.asarray(span_edges)
+    if (
+        n == 0
+        or edges.ndim != 1
+        or len(edges) < 2
+        or not np.issubdtype(edges.dtype, np.integer)
+        or (np.diff(edges) < 0).any()
+        or edges[0] < 0
+        or edges[-1] > t - 1
+    ):
+        raise ValueError(
+            f"need N >= 1 trajectories and span_edges (S+1,) non-decreasing integers in "
+            f"[0, {t - 1}], got N = {n} and {edges}"
+        )
+    num_spans = len(edges) - 1
+    pair, row, lo, hi = _swept_runs(spec, c, hd, length_m, width_m, per_pair=True)
+    steps = max(t - 1, 1)
+    owner = pair // steps
+    group, glo, ghi = _merge_runs(owner, row, lo, hi, spec)
+    total = _paint(np.zeros_like(group), group % spec.height, glo, ghi, 1, spec)[0] / n
+    span = np.searchsorted(edges.astype(np.int64), pair % steps, side="right") - 1
+    keep = (span >= 0) & (span < num_spans) & (t > 1)
+    group, glo, ghi = _merge_runs(span[keep] * n + owner[keep], row[keep], lo[keep], hi[keep], spec)
+    by_span = _paint(group // spec.height // n, group % spec.height, glo, ghi, num_spans, spec)
+    shares = by_span / n
+    for s in np.flatnonzero(edges[1:] == edges[:-1]).tolist():
+        k = int(edges[s])
+        poly, row, lo, hi = _ring_runs(spec, box_corners(c[:, k], hd[:, k], length_m, width_m))
+        group, glo, ghi = _merge_runs(poly, row, lo, hi, spec)
+        shares[s] = _paint(np.zeros_like(group), group % spec.height, glo, ghi, 1, spec)[0] / n
+    return total, shares
 
 
 def _horizon_steps(scene: Scene, t0: int, horizon_s: float) -> int:
@@ -892,4 +958,5 @@ __all__ = [
     "sample_trajectories",
     "swept_footprint_grid",
     "swept_footprint_share",
+    "swept_footprint_share_by_span",
 ]

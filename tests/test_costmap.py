@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import warnings
 
 import matplotlib
@@ -18,7 +19,7 @@ from lonplan.costmap import (
     offroad_mask,
 )
 from lonplan.errors import ConfigError, SceneError
-from lonplan.grid import GridSpec
+from lonplan.grid import GridSpec, swept_footprint_share, swept_footprint_share_by_span
 from lonplan.map import LaneMap
 from lonplan.predictors.mixture import TrajectoryMixture
 from lonplan.predictors.path_occupancy import PathOccupancy
@@ -330,3 +331,38 @@ def test_a_real_av2_scene(real_scene):
     assert 0 < cm.offroad.mean() < 1 and cm.occupancy.max() > 0.9
     # The SDV stands on the road.
     assert cm.sample(scene.track("AV").xy_m[49][None], "offroad")[0] == 0.0
+
+
+def test_the_package_exports_the_function():
+    import lonplan
+
+    assert lonplan.costmap is costmap and lonplan.CostMap is CostMap
+
+
+# --- the grid helper behind the mixture layers ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "edges", [[0, 3, 7, 12], [0, 0, 5, 12], [2, 6, 6, 9], [0, 12]], ids=lambda e: str(e)
+)
+def test_share_by_span_matches_sweeps_of_the_slices(edges):
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 6.0, 13)
+    n = 40
+    centers = np.stack(
+        [8.0 * t + rng.normal(0, 0.5, (n, 1)) * t, 0.2 * t**2 + rng.normal(0, 0.4, (n, 1)) * t],
+        axis=-1,
+    )
+    d = np.gradient(centers, axis=1)
+    headings = np.arctan2(d[..., 1], d[..., 0])
+    spec = GridSpec.world_aligned([24.0, 3.0], (64.0, 24.0), 0.5)
+    total, by_span = swept_footprint_share_by_span(spec, centers, headings, 4.5, 1.9, edges)
+    np.testing.assert_array_equal(total, swept_footprint_share(spec, centers, headings, 4.5, 1.9))
+    assert by_span.shape == (len(edges) - 1, *spec.shape)
+    for s, (lo, hi) in enumerate(itertools.pairwise(edges)):
+        want = swept_footprint_share(
+            spec, centers[:, lo : hi + 1], headings[:, lo : hi + 1], 4.5, 1.9
+        )
+        np.testing.assert_array_equal(by_span[s], want)
+    with pytest.raises(ValueError, match="span_edges"):
+        swept_footprint_share_by_span(spec, centers, headings, 4.5, 1.9, [3, 1])
