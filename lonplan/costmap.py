@@ -36,8 +36,9 @@ multiples of it and to the bin edges), not at every step of the mixture: the hul
 footprints 0.5 s apart covers the motion between them up to a sliver on tight curves
 (7 cm at 8 m/s and 0.3 rad/s). Actors the chosen
 predictor leaves out go to the UKF (:class:`UKFPredictor`); those the UKF cannot filter
-(fewer than ``min_history_steps`` observations) to constant velocity. ``served_by`` says
-which predictor served each actor.
+(fewer than ``min_history_steps`` observations) to constant velocity (in a scene of a single
+step, where neither baseline has a step to predict at, the current velocity is held at
+0.1 s steps with zero covariance). ``served_by`` says which predictor served each actor.
 
 Trajectories (``CostMap.trajectories``): for path occupancy the timed most likely paths
 (with their early and late profiles); for mixtures one :class:`TimedTrajectory` per mode:
@@ -489,10 +490,11 @@ def _predict(
     predictions: dict[str, Prediction] = {}
     served_by: dict[str, str] = {}
     chain: list[Predictor] = [first]
-    if first.name != "ukf":
-        chain.append(UKFPredictor())
-    if first.name != "cv":
-        chain.append(ConstantVelocityPredictor())
+    if scene.num_steps > 1:  # the baselines step at the scene's rate
+        if first.name != "ukf":
+            chain.append(UKFPredictor())
+        if first.name != "cv":
+            chain.append(ConstantVelocityPredictor())
     for pred in chain:
         missing = [a for a in ids if a not in predictions]
         if not missing:
@@ -501,10 +503,31 @@ def _predict(
             if actor_id in missing:
                 predictions[actor_id] = p
                 served_by[actor_id] = pred.name
-    lost = [a for a in ids if a not in predictions]
-    if lost:  # constant velocity serves every observed actor: an internal error
-        raise AssertionError(f"no predictor served actors {lost[:5]}")
+    for actor_id in ids:  # only in a single-step scene: its current velocity, held
+        if actor_id not in predictions:
+            predictions[actor_id] = _held_velocity(scene, actor_id, t, horizon_s)
+            served_by[actor_id] = "cv"
     return predictions, served_by
+
+
+def _held_velocity(scene: Scene, actor_id: str, t: int, horizon_s: float) -> TrajectoryMixture:
+    """A zero-covariance constant-velocity mixture at ``TRAJECTORY_DT_S`` steps."""
+    track = scene.track(actor_id)
+    n = max(1, round(horizon_s / TRAJECTORY_DT_S))
+    times = np.arange(1, n + 1) * TRAJECTORY_DT_S
+    xy = track.xy_m[t]
+    return TrajectoryMixture(
+        actor_id=actor_id,
+        t_index=t,
+        times_s=times,
+        mean_m=(xy + times[:, None] * track.velocity_mps[t])[None],
+        cov_m2=np.zeros((1, n, 2, 2)),
+        mode_prob=np.ones(1),
+        start_xy_m=xy.copy(),
+        start_heading_rad=float(track.heading_rad[t]),
+        length_m=track.length_m,
+        width_m=track.width_m,
+    )
 
 
 def _rng(seed: int, actor_id: str) -> np.random.Generator:

@@ -366,3 +366,23 @@ def test_share_by_span_matches_sweeps_of_the_slices(edges):
         np.testing.assert_array_equal(by_span[s], want)
     with pytest.raises(ValueError, match="span_edges"):
         swept_footprint_share_by_span(spec, centers, headings, 4.5, 1.9, [3, 1])
+
+
+def test_a_single_step_scene_holds_velocities(road_scene):
+    tracks = {
+        a: dataclasses.replace(
+            tr,
+            xy_m=tr.xy_m[-1:],
+            heading_rad=tr.heading_rad[-1:],
+            velocity_mps=tr.velocity_mps[-1:],
+            valid=tr.valid[-1:],
+        )
+        for a, tr in road_scene.tracks.items()
+    }
+    scene = dataclasses.replace(road_scene, tracks=tracks, timestamps_s=np.zeros(1))
+    cm = costmap(scene, spec=SPEC, mc_samples=5)
+    # LON serves the cars; the walker's velocity is held (no baseline has a step here).
+    assert cm.t_index == 0
+    assert cm.served_by == {"ahead": "lon", "left": "lon", "walker": "cv"}
+    (traj,) = cm.trajectories["walker"]
+    np.testing.assert_allclose(traj.xy_m[-1], [70.0, 12.0 - 1.2 * 9.0], atol=1e-6)
