@@ -34,11 +34,13 @@ nearest ``t_b+1`` does (:func:`lonplan.grid.swept_footprint_share_by_span`: both
 rasterization). Footprints are swept every ``MC_STEP_S`` = 0.5 s (the steps nearest to
 multiples of it and to the bin edges), not at every step of the mixture: the hull of two
 footprints 0.5 s apart covers the motion between them up to a sliver on tight curves
-(7 cm at 8 m/s and 0.3 rad/s). Actors the chosen
-predictor leaves out go to the UKF (:class:`UKFPredictor`); those the UKF cannot filter
-(fewer than ``min_history_steps`` observations) to constant velocity (in a scene of a single
-step, where neither baseline has a step to predict at, the current velocity is held at
-0.1 s steps with zero covariance). ``served_by`` says which predictor served each actor.
+(7 cm at 8 m/s and 0.3 rad/s).
+
+Actors the chosen predictor leaves out go to the UKF (:class:`UKFPredictor`); those the UKF
+cannot filter (fewer than ``min_history_steps`` observations) to constant velocity (in a
+scene of a single step, where neither baseline has a step to predict at, the current
+velocity is held at 0.1 s steps with zero covariance). ``served_by`` says which predictor
+served each actor.
 
 Trajectories (``CostMap.trajectories``): for path occupancy the timed most likely paths
 (with their early and late profiles); for mixtures one :class:`TimedTrajectory` per mode:
@@ -158,6 +160,7 @@ class CostMap:
         t_index: the step predicted from.
         horizon_s: the horizon.
         predictor: name of the predictor asked first.
+        sdv_xy_m: (2,) the SDV's position at ``t_index`` (None where not known).
     """
 
     spec: GridSpec
@@ -171,6 +174,7 @@ class CostMap:
     t_index: int
     horizon_s: float
     predictor: str
+    sdv_xy_m: FloatArray | None = None
 
     def __post_init__(self) -> None:
         shape = self.spec.shape
@@ -326,8 +330,8 @@ class CostMap:
                         lw=1.0,
                         alpha=alpha,
                     )
-        cx, cy = self.spec.to_world(np.array([w / 2.0, h / 2.0]))
-        ax.plot([cx], [cy], marker="*", color="tab:red", ms=10, label=f"SDV {self.sdv_id}")
+        if self.sdv_xy_m is not None:
+            ax.plot(*self.sdv_xy_m, marker="*", color="tab:red", ms=10, label=self.sdv_id)
         corners = self.spec.to_world(np.array([[0, 0], [w, 0], [w, h], [0, h]], dtype=float))
         ax.set_xlim(corners[:, 0].min(), corners[:, 0].max())
         ax.set_ylim(corners[:, 1].min(), corners[:, 1].max())
@@ -447,6 +451,7 @@ def costmap(
         t_index=t,
         horizon_s=float(horizon_s),
         predictor=first.name,
+        sdv_xy_m=sdv.xy_m[t].copy(),
     )
 
 
@@ -514,7 +519,7 @@ def _held_velocity(scene: Scene, actor_id: str, t: int, horizon_s: float) -> Tra
     """A zero-covariance constant-velocity mixture at ``TRAJECTORY_DT_S`` steps."""
     track = scene.track(actor_id)
     n = max(1, round(horizon_s / TRAJECTORY_DT_S))
-    times = np.arange(1, n + 1) * TRAJECTORY_DT_S
+    times = np.arange(1, n + 1, dtype=np.float64) * TRAJECTORY_DT_S
     xy = track.xy_m[t]
     return TrajectoryMixture(
         actor_id=actor_id,
