@@ -71,7 +71,7 @@ class SolverConfig:
             "eps_abs": self.eps_abs,
             "eps_rel": self.eps_rel,
             "max_iter": self.max_iter,
-            "polish": self.polish,
+            "polishing": self.polish,
             "adaptive_rho": self.adaptive_rho,
             "rho": self.rho,
             "scaling": self.scaling,
@@ -221,6 +221,8 @@ class SpeedQPConfig:
     Attributes:
         dt_s / horizon_s: step and horizon (0.1 s, 8 s).
         v_cruise_mps: desired speed where the map has no limit.
+        v_ref_decel_mps2: the speed reference anticipates lower limits ahead (curves, lane
+            limits) at this deceleration.
         w_v / w_a / w_jerk: weights of speed tracking, acceleration, jerk.
         w_slack / w_slack_linear: quadratic and linear (exact-penalty) slack weights.
         p_hard: timed trajectories with probability >= p_hard are hard constraints.
@@ -238,6 +240,7 @@ class SpeedQPConfig:
     dt_s: float = 0.1
     horizon_s: float = 8.0
     v_cruise_mps: float = 13.9
+    v_ref_decel_mps2: float = 1.0
     w_v: float = 1.0
     w_a: float = 1.0
     w_jerk: float = 0.5
@@ -253,7 +256,13 @@ class SpeedQPConfig:
 
     def __post_init__(self) -> None:
         owner = "SpeedQPConfig"
-        _positive(owner, dt_s=self.dt_s, horizon_s=self.horizon_s, v_cruise_mps=self.v_cruise_mps)
+        _positive(
+            owner,
+            dt_s=self.dt_s,
+            horizon_s=self.horizon_s,
+            v_cruise_mps=self.v_cruise_mps,
+            v_ref_decel_mps2=self.v_ref_decel_mps2,
+        )
         _non_negative(
             owner,
             w_v=self.w_v,

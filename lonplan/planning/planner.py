@@ -18,10 +18,11 @@ A cycle (:meth:`Planner.plan`):
 3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``) are
    projected on the path as ST footprints, decided (yield / overtake, see
    :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
-   blocking static actors; the speed QP (v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
-   / |kappa|)), hard cap sqrt(a_lat_max / |kappa|) but never below what the hardest
-   braking reaches) is solved and, if the solution drives faster than the curvature cap at
-   its own positions, solved once more with the caps read there.
+   blocking static actors; the speed QP: v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
+   / |kappa|)), lowered ahead of lower values at ``v_ref_decel_mps2``; hard cap
+   sqrt(a_lat_max / |kappa|), never below what the hardest braking reaches. Both are read
+   at the free profile's positions, then once more at the solution's if they differ there
+   (by 0.5 m/s, or the cap is broken), and the QP is solved again.
 4. Fallback chain, each step validated before it is accepted: path QP failed -> the
    reference itself (the ego's offset fading to 0), if it respects the hard lateral bounds
    (FALLBACK_REFERENCE) -> speed QP failed -> the speed QP with its hard actor constraints
@@ -82,6 +83,7 @@ _A_TOL_MPS2 = 5e-2
 _JERK_TOL_MPS3 = 0.5
 _CONVERGED_M = 0.02
 _PREVIOUS_SPEED_TOL_MPS = 1.0
+_REREAD_MPS = 0.5
 _REFERENCE_CACHE = 8
 
 
@@ -285,7 +287,9 @@ class Planner:
             np.where(np.isnan(limit), cfg.speed.v_cruise_mps, limit),
             np.sqrt(cfg.limits.a_lat_comfort_mps2 / kappa_abs),
         )
-        v_ref_along = np.minimum(v_ref_along, cfg.speed.v_cruise_mps)
+        v_ref_along = _anticipate(
+            np.minimum(v_ref_along, cfg.speed.v_cruise_mps), path.arc_m, cfg.speed.v_ref_decel_mps2
+        )
         v_cap_along = np.minimum(
             cfg.limits.v_max_mps, np.sqrt(cfg.limits.a_lat_max_mps2 / kappa_abs)
         )
@@ -369,7 +373,7 @@ class Planner:
         ddl_hi = np.minimum(k_max - kappa_ref, dev)
         ddl_lo, ddl_hi = np.minimum(ddl_lo, 0.0), np.maximum(ddl_hi, 0.0)
         warm = self._path_warm_start(ref, knots)
-        l_bar = warm[:n] if warm is not None else bounds.l_ref_m.copy()
+        l_bar = warm if warm is not None else bounds.l_ref_m.copy()
         l_bar = np.clip(l_bar, bounds.lower_m, bounds.upper_m)
         l_bar[0] = l0
         last: QPResult | None = None
@@ -394,7 +398,7 @@ class Planner:
                 w_dddl=pc.w_dddl,
                 w_ref=pc.w_ref,
             )
-            last = self.path_qp.solve(data, warm_x=warm if solution is None else solution)
+            last = self.path_qp.solve(data)
             stage.add(last, path=True)
             if not last.status.ok:
                 break
@@ -436,14 +440,14 @@ class Planner:
         return _path_plan(ref, knots, lat, dl, ddl, bounds), stop_s
 
     def _path_warm_start(self, ref: ReferenceLine, knots: FloatArray) -> FloatArray | None:
+        """The previous plan's offsets at these knots: the first linearization point."""
         prev = self.previous
         if prev is None or prev.route_lanes != ref.lane_ids:
             return None
         p = prev.path
         if knots[0] < p.s_ref_m[0] or knots[0] > p.s_ref_m[-1]:
             return None
-        parts = [np.interp(knots, p.s_ref_m, v) for v in (p.l_m, p.dl, p.ddl_1pm)]
-        return np.concatenate(parts)
+        return np.interp(knots, p.s_ref_m, p.l_m)
 
     # --- longitudinal ---------------------------------------------------------------------
 
@@ -498,8 +502,11 @@ class Planner:
             s, v, a = res.x[:n], res.x[n : 2 * n], res.x[2 * n : 3 * n]
             if _speed_problems(s, v, a, sb, v_cap, self.config):
                 return None
-            _, v_cap_here = caps(s)
-            if attempt == 0 and (v > v_cap_here + _V_TOL_MPS).any():
+            # The caps and reference were read at the guessed positions: read them where the
+            # solution is and solve once more if that changes them.
+            v_ref_here, v_cap_here = caps(s)
+            moved = np.abs(v_ref_here - v_ref).max() > _REREAD_MPS
+            if attempt == 0 and (moved or (v > v_cap_here + _V_TOL_MPS).any()):
                 s_at = s
                 continue
             break
@@ -607,6 +614,15 @@ def _path_plan(
         kappa=kappa_ref + ddl,
         arc_m=arc_length(xy),
     )
+
+
+def _anticipate(v_mps: FloatArray, arc_m: FloatArray, decel_mps2: float) -> FloatArray:
+    """Speeds (n,) lowered so that each lower speed ahead is reached at ``decel_mps2``."""
+    out = v_mps.copy()
+    gaps = np.diff(arc_m)
+    for i in range(len(out) - 2, -1, -1):
+        out[i] = min(out[i], math.sqrt(out[i + 1] ** 2 + 2.0 * decel_mps2 * gaps[i]))
+    return out
 
 
 def _hardest_brake_speed(v0: float, a0: float, cfg: PlanConfig, times: FloatArray) -> FloatArray:

@@ -85,6 +85,7 @@ class QPResult:
     Attributes:
         status: outcome.
         x: (n_vars,) the solution (zeros when the solve failed; check ``status``).
+        y: (n_constraints,) its dual variables (zeros when failed), for warm starts.
         objective: the problem's objective at ``x`` (its ``objective`` method; NaN if failed).
         iterations: ADMM iterations.
         solve_time_s: wall-clock time of the update and solve (setup included on the first).
@@ -93,6 +94,7 @@ class QPResult:
 
     status: QPStatus
     x: FloatArray = field(repr=False)
+    y: FloatArray = field(repr=False)
     objective: float
     iterations: int
     solve_time_s: float
@@ -168,12 +170,13 @@ class _Workspace:
         a_values: FloatArray,
         lower: FloatArray,
         upper: FloatArray,
-        warm_x: FloatArray | None,
-    ) -> tuple[QPStatus, FloatArray, int, float, str]:
+        warm: tuple[FloatArray, FloatArray] | None,
+    ) -> tuple[QPStatus, FloatArray, FloatArray, int, float, str]:
         start = time.perf_counter()
-        n = self.p_pattern.shape[0]
+        n, m = self.p_pattern.shape[0], self.a_pattern.shape[0]
         if (lower > upper + _BOUND_TOL).any():
-            return QPStatus.INFEASIBLE, np.zeros(n), 0, time.perf_counter() - start, "bounds"
+            elapsed = time.perf_counter() - start
+            return QPStatus.INFEASIBLE, np.zeros(n), np.zeros(m), 0, elapsed, "bounds"
         # OSQP rejects l > u (it prints and keeps the old data): make rounding exact.
         upper = np.maximum(upper, lower)
         if self._osqp is None:
@@ -193,16 +196,22 @@ class _Workspace:
                 kwargs["Ax"] = self.a_pattern.data(a_values)
                 self._a_values = np.array(a_values, dtype=np.float64)
             self._osqp.update(q=q, l=lower, u=upper, **kwargs)
-        if warm_x is not None:
-            self._osqp.warm_start(x=np.asarray(warm_x, dtype=np.float64))
+        if warm is not None:
+            wx, wy = (np.asarray(v, dtype=np.float64) for v in warm)
+            if wx.shape != (n,) or wy.shape != (m,):
+                raise ConfigError(
+                    f"warm start must be ({n},) and ({m},), got {wx.shape}, {wy.shape}"
+                )
+            self._osqp.warm_start(x=wx, y=wy)
         res = self._osqp.solve(raise_error=False)
         elapsed = time.perf_counter() - start
         status = _STATUS.get(res.info.status_val, QPStatus.FAILED)
         x = np.array(res.x, dtype=np.float64, copy=True)
+        y = np.array(res.y, dtype=np.float64, copy=True)
         if not status.ok or x.shape != (n,) or not np.isfinite(x).all():
             status = QPStatus.FAILED if status.ok else status
-            x = np.zeros(n)
-        return status, x, int(res.info.iter), elapsed, str(res.info.status)
+            x, y = np.zeros(n), np.zeros(m)
+        return status, x, y, int(res.info.iter), elapsed, str(res.info.status)
 
 
 def _jerk_chain_rows(
@@ -413,14 +422,18 @@ class PathQP:
         upper = np.concatenate([l_hi, dl_hi, ddl_hi, np.full(n - 1, rate), np.zeros(2 * n - 2)])
         return p_values, q, lower, upper
 
-    def solve(self, data: PathQPData, warm_x: FloatArray | None = None) -> QPResult:
-        """Solve an instance (warm started from ``warm_x`` or the previous solution)."""
+    def solve(self, data: PathQPData, warm: QPResult | None = None) -> QPResult:
+        """Solve an instance.
+
+        It starts from ``warm`` (a solution's primal and dual variables) when given, else
+        from the workspace's previous solution.
+        """
         p_values, q, lower, upper = self.matrices(data)
-        status, x, iters, elapsed, raw = self._workspace.solve(
-            p_values, q, self._a_values, lower, upper, warm_x
+        status, x, y, iters, elapsed, raw = self._workspace.solve(
+            p_values, q, self._a_values, lower, upper, None if warm is None else (warm.x, warm.y)
         )
         objective = data.objective(x) if status.ok else float("nan")
-        self.last = QPResult(status, x, objective, iters, elapsed, raw)
+        self.last = QPResult(status, x, y, objective, iters, elapsed, raw)
         return self.last
 
 
@@ -672,12 +685,16 @@ class SpeedQP:
         )
         return p_values, q, lower, upper
 
-    def solve(self, data: SpeedQPData, warm_x: FloatArray | None = None) -> QPResult:
-        """Solve an instance (warm started from ``warm_x`` or the previous solution)."""
+    def solve(self, data: SpeedQPData, warm: QPResult | None = None) -> QPResult:
+        """Solve an instance.
+
+        It starts from ``warm`` (a solution's primal and dual variables) when given, else
+        from the workspace's previous solution.
+        """
         p_values, q, lower, upper = self.matrices(data)
-        status, x, iters, elapsed, raw = self._workspace.solve(
-            p_values, q, self._a_values, lower, upper, warm_x
+        status, x, y, iters, elapsed, raw = self._workspace.solve(
+            p_values, q, self._a_values, lower, upper, None if warm is None else (warm.x, warm.y)
         )
         objective = data.objective(x) if status.ok else float("nan")
-        self.last = QPResult(status, x, objective, iters, elapsed, raw)
+        self.last = QPResult(status, x, y, objective, iters, elapsed, raw)
         return self.last

@@ -58,7 +58,7 @@ def _solve(
         eps_abs=solver.eps_abs,
         eps_rel=solver.eps_rel,
         max_iter=solver.max_iter,
-        polish=solver.polish,
+        polishing=solver.polish,
         verbose=False,
     )
     elapsed = time.perf_counter() - start

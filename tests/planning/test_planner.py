@@ -1,0 +1,311 @@
+"""Planning cycles on hand-made scenes: following, nudging, stopping, yielding, fallbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from lonplan.errors import ConfigError, MapError, SceneError
+from lonplan.geometry import box_corners
+from lonplan.planning import (
+    PLAN_DEFAULT,
+    Decision,
+    PlanConfig,
+    Planner,
+    PlanResult,
+    PlanStatus,
+    plan,
+)
+from lonplan.planning.qp import QPResult, QPStatus
+from lonplan.scene import ActorKind, Scene, Track
+from tests.planning.scenes import (
+    STEPS,
+    cost_map,
+    moving,
+    road,
+    scene,
+    single_lane,
+    timed,
+)
+from tests.synthetic import fork_map
+
+EGO_X, EGO_V = 20.0, 10.0
+LIM = PLAN_DEFAULT.limits
+
+
+def run(others=(), lane_map=None, probability=1.0, occupancy=True, planner=None, **kw):
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    sc = scene(lane_map or road(), ego, others)
+    movers = [timed(t, probability) for t in others if np.linalg.norm(t.velocity_mps[-1]) > 0.5]
+    cm = cost_map(sc, {t.actor_id: [t] for t in movers}, movers if occupancy else ())
+    result = (planner or Planner()).plan(sc, route_lanes=("R",), cost_map=cm, **kw)
+    return sc, movers, result
+
+
+def assert_sane(result: PlanResult, tol: float = 0.06) -> None:
+    """Finite, v >= 0, acceleration and jerk within the limits (QP tolerances)."""
+    tr = result.trajectory
+    for name in ("xy_m", "v_mps", "a_mps2", "jerk_mps3", "s_m", "l_m", "kappa", "heading_rad"):
+        assert np.isfinite(getattr(tr, name)).all(), name
+    assert (tr.v_mps >= 0).all()
+    assert (tr.a_mps2[1:] >= LIM.a_min_mps2 - tol).all()
+    assert (tr.a_mps2[1:] <= LIM.a_max_mps2 + tol).all()
+    assert (tr.jerk_mps3[:-1] >= LIM.jerk_min_mps3 - 10 * tol).all()
+    assert (tr.jerk_mps3[:-1] <= LIM.jerk_max_mps3 + 10 * tol).all()
+    assert (np.diff(tr.s_m) >= -1e-9).all()
+
+
+@pytest.mark.parametrize("lead_y", [0.0, 0.4], ids=["centred", "offset"])
+def test_follows_a_lead_car_in_its_lane_without_swerving(lead_y):
+    lead = moving("lead", EGO_X + 30.0, lead_y, 6.0)
+    _, (traj,), result = run([lead])
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    assert result.decisions["lead"] is Decision.YIELD
+    tr = result.trajectory
+    assert np.abs(tr.l_m).max() < 0.3  # the occupancy is soft: no lane change, no swerve
+    assert np.abs(result.path.l_m).max() < 0.3
+    assert tr.v_mps[-1] < 8.0 and (np.diff(tr.v_mps[:20]) <= 1e-6).all()  # slows down
+    gap = traj.xy_m[: tr.num_steps, 0] - tr.xy_m[:, 0] - 4.5
+    assert gap.min() >= PLAN_DEFAULT.speed.min_gap_m - 0.05
+    assert_sane(result)
+
+
+def test_free_road_cruises_at_the_lane_limit_or_cruise_speed():
+    _, _, result = run(lane_map=road(speed_limit_mps=12.0))
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    assert result.trajectory.v_mps[-1] == pytest.approx(12.0, abs=0.3)
+    _, _, result = run()
+    assert result.trajectory.v_mps[-1] == pytest.approx(PLAN_DEFAULT.speed.v_cruise_mps, abs=0.3)
+
+
+def test_nudges_around_a_stopped_car_on_the_lane_edge():
+    parked = moving("parked", 70.0, -1.3, 0.0)  # spans y in [-2.25, -0.35]
+    _, _, result = run([parked])
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    assert result.decisions["parked"] is Decision.NUDGE_LEFT
+    path = result.path
+    near = np.abs(path.xy_m[:, 0] - 70.0) < 2.25 + 2.25  # the ego overlaps the car in x
+    need = -0.35 + 0.95 + PLAN_DEFAULT.path.lateral_margin_m
+    assert (path.l_m[near] >= need - 1e-3).all()
+    assert (path.l_m >= path.lower_m - 1e-3).all() and (path.l_m <= path.upper_m + 1e-3).all()
+    # The ego's boxes along the trajectory clear the parked car by the margin.
+    tr = result.trajectory
+    car = shapely.Polygon(box_corners(np.array([[70.0, -1.3]]), np.zeros(1), 4.5, 1.9)[0])
+    ego = [shapely.Polygon(c) for c in box_corners(tr.xy_m, tr.heading_rad, 4.5, 1.9)]
+    assert min(car.distance(e) for e in ego) >= PLAN_DEFAULT.path.lateral_margin_m - 0.05
+    # It comes back to its lane afterwards and keeps its speed.
+    assert abs(path.l_m[-1]) < 0.1 and result.trajectory.v_mps.min() > 9.0
+    assert_sane(result)
+
+
+def test_stopped_car_leaving_no_room_is_a_stop_fence():
+    parked = moving("parked", 70.0, -1.3, 0.0)
+    _, _, result = run([parked], lane_map=single_lane())
+    assert result.decisions["parked"] is Decision.STOP
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    front = result.trajectory.xy_m[:, 0] + 2.25
+    assert front.max() <= 70.0 - 2.25 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
+    assert np.abs(result.path.l_m).max() < 0.05  # no lateral bound from it
+    assert_sane(result)
+
+
+def test_queued_car_straddling_the_lane_is_followed_not_passed():
+    queued = moving("queued", 80.0, 0.1, 0.0)  # on the lane's centre, the neighbour free
+    _, _, result = run([queued])
+    assert result.decisions["queued"] is Decision.STOP
+    assert np.abs(result.path.l_m).max() < 0.05 and result.ok
+
+
+def test_obstacle_across_the_road_too_close_gives_a_comfortable_stop():
+    wall = moving("wall", EGO_X + 14.0, 1.8, 0.0, kind=ActorKind.STATIC, size=(1.0, 9.0))
+    _, _, result = run([wall])
+    assert result.status is PlanStatus.FALLBACK_STOP
+    assert result.decisions["wall"] is Decision.STOP
+    assert "comfortable stop" in (result.fallback_reason or "")
+    tr = result.trajectory
+    assert_sane(result, tol=1e-6)
+    assert tr.v_mps[-1] == 0.0 and tr.a_mps2[-1] == 0.0
+    assert (tr.a_mps2 >= -LIM.emergency_decel_mps2 - 1e-9).all()
+    # It cannot stop before the stop line: the result says so instead of hiding it.
+    assert not result.ok and "hard upper s-bound" in result.violations[0]
+
+
+def test_obstacle_across_the_road_far_ahead_is_stopped_for_smoothly():
+    wall = moving("wall", EGO_X + 70.0, 1.8, 0.0, kind=ActorKind.STATIC, size=(1.0, 9.0))
+    _, _, result = run([wall])
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    tr = result.trajectory
+    assert tr.xy_m[-1, 0] + 2.25 <= EGO_X + 69.5 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
+    assert tr.a_mps2.min() > -LIM.stop_decel_mps2  # a gentle stop
+    assert_sane(result)
+
+
+def crossing(x: float, arrive_s: float, v: float = 10.0) -> Track:
+    """A car heading north across the road, its center at y = 0 after ``arrive_s``."""
+    return moving("cross", x, -v * arrive_s, v, heading=np.pi / 2)
+
+
+def test_yields_to_a_crossing_car_it_would_meet():
+    _, (traj,), result = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane())
+    assert result.decisions["cross"] is Decision.YIELD
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    tr = result.trajectory
+    # While the crossing car is on the road, the ego's front stays before its side.
+    on_road = np.abs(traj.xy_m[: tr.num_steps, 1]) < 1.8 + 2.25 + 1.0
+    front = tr.xy_m[:, 0] + 2.25
+    assert (front[on_road] <= EGO_X + 40.0 - 0.95 - PLAN_DEFAULT.speed.min_gap_m + 0.05).all()
+    assert_sane(result)
+
+
+def test_passes_before_a_crossing_car_that_comes_late():
+    _, _, result = run([crossing(EGO_X + 20.0, 5.0)], lane_map=single_lane())
+    assert result.decisions["cross"] is Decision.OVERTAKE
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    assert result.trajectory.v_mps.min() > 9.0
+    assert_sane(result)
+
+
+def test_unlikely_crossing_car_is_a_soft_constraint():
+    _, _, hard = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane())
+    _, _, soft = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane(), probability=0.05)
+    assert soft.status is PlanStatus.OPTIMAL and soft.ok
+    # The unlikely car slows the ego less than the certain one.
+    assert soft.trajectory.s_m[40] > hard.trajectory.s_m[40] + 0.5
+
+
+def _failed(n: int) -> QPResult:
+    return QPResult(QPStatus.FAILED, np.zeros(n), np.zeros(1), float("nan"), 0, 0.0, "forced")
+
+
+def test_path_qp_failure_falls_back_to_the_reference():
+    planner = Planner()
+    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    _, _, result = run(planner=planner)
+    assert result.status is PlanStatus.FALLBACK_REFERENCE and result.ok
+    assert np.abs(result.trajectory.l_m).max() < 1e-9
+
+
+def test_path_fallback_that_would_hit_a_static_car_stops_before_it():
+    planner = Planner()
+    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    parked = moving("parked", 70.0, -1.3, 0.0)
+    _, _, result = run([parked], planner=planner)
+    assert result.status is PlanStatus.FALLBACK_REFERENCE
+    assert "stopping before it" in (result.fallback_reason or "")
+    assert result.trajectory.xy_m[-1, 0] + 2.25 < 70.0 - 2.25 and result.ok
+
+
+def test_speed_qp_failure_reuses_the_previous_plan_then_stops():
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    sc = scene(road(), ego)
+    cm = cost_map(sc)
+    planner = Planner()
+    first = planner.plan(sc, t_index=STEPS - 2, route_lanes=("R",), cost_map=cm)
+    assert first.status is PlanStatus.OPTIMAL
+    planner.speed_qp.solve = lambda data, warm=None: _failed(5 * data.num_steps)  # type: ignore[method-assign]
+    second = planner.plan(sc, t_index=STEPS - 1, route_lanes=("R",), cost_map=cm)
+    assert second.status is PlanStatus.FALLBACK_PREVIOUS and second.ok
+    # The previous profile 0.1 s on (its first sample is the ego's measured speed).
+    np.testing.assert_allclose(
+        second.trajectory.v_mps[1:70], first.trajectory.v_mps[2:71], atol=1e-6
+    )
+    planner.reset()
+    third = planner.plan(sc, t_index=STEPS - 1, route_lanes=("R",), cost_map=cm)
+    assert third.status is PlanStatus.FALLBACK_STOP and third.ok
+    assert third.trajectory.v_mps[-1] == 0.0
+    assert_sane(third, tol=1e-6)
+
+
+def test_warm_cycles_reuse_the_workspace():
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
+    sc = scene(road(), ego, [lead])
+    cm = cost_map(sc, {"lead": [timed(lead)]}, [timed(lead)])
+    planner = Planner()
+    cold = planner.plan(sc, route_lanes=("R",), cost_map=cm)
+    warm = planner.plan(sc, route_lanes=("R",), cost_map=cm)
+    assert warm.iterations[1] < cold.iterations[1]
+    np.testing.assert_allclose(warm.trajectory.s_m, cold.trajectory.s_m, atol=0.05)
+
+
+def test_random_scenes_respect_bounds_and_limits():
+    """Seeded random static and moving actors: every plan is sane; bounds hold unless reported."""
+    rng = np.random.default_rng(0)
+    planner = Planner()
+    for i in range(8):
+        others = []
+        for k in range(int(rng.integers(1, 4))):
+            x = EGO_X + rng.uniform(15.0, 110.0)
+            y = rng.choice([-1.4, 0.0, 1.4, 3.6, 5.0])
+            v = 0.0 if rng.random() < 0.4 else rng.uniform(2.0, 14.0)
+            others.append(moving(f"a{i}_{k}", x, y, v))
+        _, _, result = run(others, planner=planner, probability=float(rng.uniform(0.1, 1.0)))
+        assert_sane(result, tol=1e-6 if result.status is PlanStatus.FALLBACK_STOP else 0.06)
+        if result.status is not PlanStatus.FALLBACK_STOP:
+            assert result.ok, (i, result.status, result.violations)
+        p = result.path
+        reached = p.arc_m <= result.trajectory.s_m[-1]
+        inside = (p.l_m >= p.lower_m - 0.01) & (p.l_m <= p.upper_m + 0.01)
+        assert inside[reached].all() or not result.ok
+
+
+def test_plan_on_a_log_reads_the_route_and_slows_for_the_curve():
+    m = fork_map()
+    c = m.lane("C").stations_xy_m
+    approach = np.stack([np.linspace(20, 50, 31), np.zeros(31)], axis=1)
+    pts = np.vstack([approach, c[1:40]])
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    t = np.arange(0, s[-1] / 8.0, 0.1)
+    xy = np.stack([np.interp(t * 8.0, s, pts[:, k]) for k in range(2)], axis=1)
+    from tests.synthetic import track_along
+
+    sc = Scene("log", m, t, {"sdv": track_along("sdv", xy)}, sdv_id="sdv")
+    result = plan(sc, t_index=10, cost_map=cost_map(sc), planner=Planner())
+    assert result.route_lanes == ("A", "C")
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    tr = result.trajectory
+    lat = tr.v_mps**2 * np.abs(tr.kappa)
+    assert lat.max() <= LIM.a_lat_max_mps2 + 0.1
+    assert lat.max() <= LIM.a_lat_comfort_mps2 + 0.3  # the reference keeps to comfort
+
+
+def test_plan_builds_the_cost_map_when_none_is_given():
+    lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
+    sc = scene(road(), moving("ego", EGO_X, 0.0, EGO_V), [lead])
+    result = plan(sc, predictor="cv", route_lanes=("R",), planner=Planner())
+    assert result.status is PlanStatus.OPTIMAL and result.decisions["lead"] is Decision.YIELD
+
+
+def test_bad_inputs_raise_typed_errors():
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    sc = scene(road(), ego)
+    cm = cost_map(sc)
+    planner = Planner()
+    with pytest.raises(MapError, match="empty"):
+        planner.plan(sc, route_lanes=(), cost_map=cm)
+    with pytest.raises(MapError, match="not a successor"):
+        planner.plan(sc, route_lanes=("R", "L"), cost_map=cm)
+    with pytest.raises(MapError, match="string"):
+        planner.plan(sc, route_lanes="R", cost_map=cm)
+    with pytest.raises(SceneError, match="no SDV"):
+        planner.plan(
+            Scene("x", sc.map, sc.timestamps_s, sc.tracks), route_lanes=("R",), cost_map=cm
+        )
+    hidden = Track(
+        "ego", ActorKind.VEHICLE, ego.xy_m, ego.heading_rad, ego.velocity_mps,
+        np.r_[np.ones(STEPS - 1, bool), False], 4.5, 1.9,
+    )  # fmt: skip
+    with pytest.raises(SceneError, match="not observed"):
+        planner.plan(scene(road(), hidden), t_index=STEPS - 1, route_lanes=("R",), cost_map=cm)
+    far = scene(road(), moving("ego", EGO_X, 30.0, EGO_V))
+    with pytest.raises(SceneError, match="from its route"):
+        planner.plan(far, route_lanes=("R",), cost_map=cm)
+    xy = ego.xy_m.copy()
+    xy[-1, 0] = np.nan
+    with pytest.raises(SceneError, match="NaN"):  # a NaN state never reaches the planner
+        Track("ego", ActorKind.VEHICLE, xy, ego.heading_rad, ego.velocity_mps, ego.valid, 4.5, 1.9)
+    with pytest.raises(ConfigError, match="config differs"):
+        plan(sc, config=PlanConfig(name="other"), route_lanes=("R",), cost_map=cm, planner=planner)
+    with pytest.raises(ConfigError, match="p_hard"):
+        PlanConfig(speed=PLAN_DEFAULT.speed.__class__(p_hard=0.0))
