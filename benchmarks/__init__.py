@@ -22,11 +22,6 @@ Benchmarks:
 - ``lon_model``: LaneOccupancyNet inference (paths/s) and training (samples/s), LITE and
   PAPER, batched channels-last against per-path / NCHW use of the same network, with peak
   memory (``benchmarks/bench_model.py``).
-- ``costmap``: :func:`lonplan.costmap` around the SDV of an AV2 sensor log cut to its 30
-  nearest actors (400 x 400 cells of 0.5 m, 9 one-second bins), given the predictions,
-  against full-grid per-actor shapely rasterization (its Monte Carlo part timed on a subset
-  of the samples and scaled); and end to end with LON inference
-  (``benchmarks/costmap_bench.py``).
 - ``evaluation``: the paper's evaluation per actor-frame and method (LON, MTP, UKF, constant
   velocity, and the scoring alone): predictions, 150 x 150 grids (N = 1000 Monte Carlo
   samples for mixtures), ground truth and metrics, as actor-frames per second; no reference
@@ -41,7 +36,6 @@ from benchmarks import (
     bench_grid,
     bench_model,
     bench_raster,
-    costmap_bench,
     evaluation_bench,
     load_scenes,
     paths_cells_labels,
@@ -55,7 +49,6 @@ BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
     bench_grid.NAME: bench_grid.run,
     bench_raster.NAME: bench_raster.run,
     bench_model.NAME: bench_model.run,
-    costmap_bench.NAME: costmap_bench.run,
     evaluation_bench.NAME: evaluation_bench.run,
 }
 """Benchmark name -> function running it (one row per case; notes on skipped cases)."""

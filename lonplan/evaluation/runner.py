@@ -52,7 +52,6 @@ Shapes: M methods, F actor-frames, S seconds, G stored heatmap frames, H x W gri
 from __future__ import annotations
 
 import functools
-import importlib.util
 import json
 import math
 import os
@@ -208,10 +207,14 @@ class EvaluationConfig:
         return {}
 
 
-def check_methods_available(config: EvaluationConfig) -> None:
-    """:class:`ConfigError` where a method's implementation is not installed (MTP)."""
-    if "mtp" in config.methods and importlib.util.find_spec("lonplan.models.mtp_inference") is None:
-        raise ConfigError("method 'mtp' is not available: lonplan.models.mtp_inference is missing")
+def check_model_paths(config: EvaluationConfig) -> None:
+    """:class:`ConfigError` where a named checkpoint does not exist (checked before any work).
+
+    Without importing torch: the checkpoints themselves are read by the workers.
+    """
+    for name, path in (("lon", config.model_path), ("mtp", config.mtp_model_path)):
+        if name in config.methods and path is not None and not Path(path).is_file():
+            raise ConfigError(f"{name} checkpoint {path!r} does not exist")
 
 
 # --- actor-frames ---------------------------------------------------------------------------------
@@ -666,7 +669,7 @@ def evaluate(
         What was computed and, once every part of every shard exists, the metrics (written
         to ``DIR/metrics.json``).
     """
-    check_methods_available(config)
+    check_model_paths(config)
     i, n = shard
     if n < 1 or not 0 <= i < n:
         raise ConfigError(f"shard must be (i, n) with 0 <= i < n, got {shard}")

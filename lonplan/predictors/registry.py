@@ -215,10 +215,22 @@ class UKFPredictor(Predictor):
         """:func:`~lonplan.baselines.ukf.predict_ukf` over the actors it can filter."""
         from lonplan.baselines.ukf import predict_ukf
 
-        # predict_ukf(actor_ids=None) skips the actors it cannot filter (a named one raises);
-        # all actors share one vectorized pass, so asking for all of them costs little.
-        result = predict_ukf(scene, t_index, None, horizon_s=horizon_s, config=self.config)
-        return _subset(dict(result), actor_ids)
+        if actor_ids is None:
+            return dict(predict_ukf(scene, t_index, None, horizon_s=horizon_s, config=self.config))
+        # A named actor that the UKF cannot filter raises there, so name only those with the
+        # history it needs (valid now, min_history_steps valid steps in the window).
+        t = scene.check_t_index(t_index)
+        lo = max(0, t - scene.horizon_steps(self.config.history_s))
+        ids = [
+            a
+            for a in actor_ids
+            if a in scene.tracks
+            and scene.tracks[a].valid[t]
+            and int(scene.tracks[a].valid[lo : t + 1].sum()) >= self.config.min_history_steps
+        ]
+        if not ids:
+            return {}
+        return dict(predict_ukf(scene, t, ids, horizon_s=horizon_s, config=self.config))
 
 
 class ConstantVelocityPredictor(Predictor):

@@ -103,6 +103,17 @@ def test_metrics_json_has_every_key(base):
     assert metrics["config"]["horizon_s"] == 3.0
 
 
+def test_lon_mtp_and_ukf_side_by_side(tiny_scenes, tiny_mtp, tmp_path):
+    settings = {"methods": ("lon", "mtp", "ukf"), "max_frames_per_scene": 1, "mc_samples": 20}
+    config = EvaluationConfig(**{**CFG.to_json(), **settings, "mtp_model_path": str(tiny_mtp[0])})
+    run = _run(tiny_scenes, tmp_path, config=config)
+    assert run.metrics is not None
+    assert list(run.metrics["methods"]) == ["lon", "mtp", "ukf"]
+    assert set(run.metrics["differences"]) == {"lon - mtp", "lon - ukf"}
+    mtp = run.metrics["methods"]["mtp"]
+    assert METHOD_KEYS <= set(mtp) and mtp["n_actor_frames"] == 3 and mtp["n_missing"] == 0
+
+
 def test_parts_hold_scores_and_heatmap_grids(base):
     _, out = base
     parts = sorted((out / PARTS).glob("*.npz"))
@@ -182,6 +193,8 @@ def test_config_and_shard_checks():
             parse_shard(bad)
     cfg = EvaluationConfig(model_path="x.pt")
     assert EvaluationConfig.from_json(cfg.to_json()) == cfg
+    with pytest.raises(ConfigError, match="does not exist"):
+        evaluate("nowhere", "nowhere_out", cfg, progress=False)
     np.testing.assert_array_equal(EvaluationConfig(horizon_s=6.0).times_s, [1, 2, 3, 4, 5, 6])
 
 
