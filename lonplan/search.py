@@ -247,28 +247,73 @@ def _cells(actor: PathOccupancy) -> tuple[_Cells, FloatArray]:
 
 
 def _overlap_shares(
-    polygons: npt.NDArray[np.object_], tree: shapely.STRtree, mine: IntArray, others: IntArray
+    polygons: npt.NDArray[np.object_],
+    tree: shapely.STRtree,
+    mine: IntArray,
+    mine_group: IntArray,
+    group_of: dict[int, int],
 ) -> FloatArray:
-    """Share of each of ``mine``'s cell areas covered by the union of ``others``' cells."""
-    out = np.zeros(len(mine))
-    if len(mine) == 0 or len(others) == 0:
-        return out
-    pair_mine, pair_other = tree.query(polygons[mine], predicate="intersects")
-    keep = np.isin(pair_other, others)
-    pair_mine, pair_other = pair_mine[keep], pair_other[keep]
-    if len(pair_mine) == 0:
-        return out
-    areas = shapely.area(polygons[mine])
-    partners = np.bincount(pair_mine, minlength=len(mine))
-    single = partners[pair_mine] == 1
-    inter = shapely.area(
-        shapely.intersection(polygons[mine][pair_mine[single]], polygons[pair_other[single]])
-    )
-    np.add.at(out, pair_mine[single], inter)
-    for m in np.flatnonzero(partners > 1):  # exact union where a cell meets several
-        union = shapely.union_all(polygons[pair_other[pair_mine == m]])
-        out[m] = shapely.area(shapely.intersection(polygons[mine][m], union))
-    return out / np.maximum(areas, 1e-12)
+    """Share of each ``mine`` cell's area that the cells of the other groups cover.
+
+    Groups are a fork's child subtrees (``group_of``: cell -> group). One STRtree query and
+    one vectorized intersection over all candidate pairs; the sum of a cell's pairwise
+    overlaps bounds the union's from above and the largest one from below, and the exact
+    union is computed only where the 10 % threshold lies between.
+    """
+    areas = np.maximum(shapely.area(polygons[mine]), 1e-12)
+    covered = np.zeros(len(mine))
+    pos, other = tree.query(polygons[mine], predicate="intersects")
+    other_group = np.array([group_of.get(int(o), -1) for o in other], dtype=np.int64)
+    keep = (other_group >= 0) & (other_group != mine_group[pos])
+    pos, other = pos[keep], other[keep]
+    if len(pos):
+        inter = shapely.area(shapely.intersection(polygons[mine[pos]], polygons[other]))
+        np.add.at(covered, pos, inter)
+        largest = np.zeros(len(mine))
+        np.maximum.at(largest, pos, inter)
+        unsure = np.flatnonzero(
+            (covered >= OVERLAP_SHARE * areas) & (largest < OVERLAP_SHARE * areas)
+        )
+        for m in unsure:  # partners that may overlap each other: the exact union
+            union = shapely.union_all(polygons[other[pos == m]])
+            covered[m] = shapely.area(shapely.intersection(polygons[mine[m]], union))
+    return covered / areas
+
+
+_DEPTH_WINDOW = 4  # cells per depth window when looking for a branch's first free cell
+
+
+def _branch_cells(
+    cells: _Cells, tree: shapely.STRtree, below: list[IntArray], start_depth: int
+) -> list[tuple[int, float] | None]:
+    """Per child subtree: (depth, p) of its first cells overlapping the others' by < 10 %.
+
+    Depth windows of ``_DEPTH_WINDOW`` cells are tested in turn (most branches part within
+    a few cells), each for all unresolved children at once. None: the child never parts.
+    """
+    group_of: dict[int, int] = {}
+    for g, members in reversed(list(enumerate(below))):
+        group_of.update(dict.fromkeys(members.tolist(), g))
+    found: list[tuple[int, float] | None] = [None] * len(below)
+    max_depth = max(int(cells.depth[m].max()) for m in below)
+    lo = start_depth
+    while lo <= max_depth and any(f is None for f in found):
+        hi = lo + _DEPTH_WINDOW
+        todo = [g for g, f in enumerate(found) if f is None]
+        picks = [
+            below[g][(cells.depth[below[g]] >= lo) & (cells.depth[below[g]] < hi)] for g in todo
+        ]
+        mine = np.concatenate(picks)
+        if len(mine):
+            mine_group = np.repeat(np.array(todo), [len(x) for x in picks])
+            share = _overlap_shares(cells.polygons, tree, mine, mine_group, group_of)
+            for g in todo:
+                free = mine[(mine_group == g) & (share < OVERLAP_SHARE)]
+                if len(free):
+                    d = int(cells.depth[free].min())
+                    found[g] = (d, float(cells.p[free[cells.depth[free] == d]].max()))
+        lo = hi
+    return found
 
 
 def branch_tree(actor: PathOccupancy) -> BranchTree:
@@ -319,17 +364,13 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
                 branch_depth[children[0]] = 0
             continue
         p_b = []
-        below = {c: _subtree(cells, index_of[c]) for c in children}
-        for child in children:
-            mine = below[child]
-            others = np.concatenate([below[c] for c in children if c != child])
-            assert tree is not None
-            covered = _overlap_shares(cells.polygons, tree, mine, others)
-            free = mine[covered < OVERLAP_SHARE]
-            if len(free):
-                d = int(cells.depth[free].min())
-                at = free[cells.depth[free] == d]
-                p_b.append(float(cells.p[at].max()))
+        below = [_subtree(cells, index_of[c]) for c in children]
+        assert tree is not None
+        first = _branch_cells(cells, tree, below, int(cells.depth[index_of[children[0]]]))
+        for child, hit in zip(children, first, strict=True):
+            if hit is not None:
+                d, pb = hit
+                p_b.append(pb)
             else:  # the branch never leaves its siblings' cells: read it at its first cell
                 d = int(cells.depth[index_of[child]])
                 p_b.append(float(cells.p[index_of[child]]))

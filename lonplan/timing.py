@@ -405,10 +405,11 @@ def _profiles(
         elif target >= hi - _REACH_TOL_M:
             v_c, clamped = cap, target > hi + _REACH_TOL_M
         else:
-            v_c = _root(
-                lambda v, x=target: at_reach(v, bounds) - x, 0.0, cap, lo - target, hi - target
-            )
-            clamped = False
+
+            def gap(v: float, x: float = target) -> float:
+                return at_reach(v, bounds) - x
+
+            v_c, clamped = _root(gap, 0.0, cap, lo - target, hi - target), False
         s, v, a = sample_profile(solver.ramp(start, v_c, cap, bounds), t_s)
         out.append(_Profile(s, v, a, clamped, cap))
     return out

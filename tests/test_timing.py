@@ -237,3 +237,23 @@ def test_timed_trajectory_checks_its_shapes() -> None:
         TimedTrajectory(**{**good, "probability": -0.1})
     with pytest.raises(ValueError, match="NaN"):
         TimedTrajectory(**{**good, "v_mps": np.array([0.0, np.nan, 0.0])})
+
+
+def test_the_benchmark_reference_computes_the_same_profiles() -> None:
+    from benchmarks.timing_bench import assert_same, ref_timed
+    from lonplan.paths import candidate_paths
+    from lonplan.predictors.path_occupancy import PathOccupancy, actor_state
+    from lonplan.search import most_likely_paths
+    from tests.synthetic import fork_map, scene_with, track_along
+
+    xy = np.stack([np.linspace(0, 10, 11), np.full(11, 0.7)], axis=1)
+    scene = scene_with(fork_map(), [track_along("car", xy)])
+    paths = candidate_paths(scene, "car", 10)
+    p = np.stack([np.linspace(1.0, 0.0, 40) ** (1 + i) for i in range(len(paths))])
+    occ = PathOccupancy(
+        "car", 10, 9.0, tuple(paths), p, p[:, None], (9.0,),
+        np.stack([q.cell_keys for q in paths]), np.stack([q.cell_valid for q in paths]),
+        state=actor_state(scene, "car", 10),
+    )  # fmt: skip
+    best = most_likely_paths(occ)
+    assert_same([b.timed() for b in best], [ref_timed(b) for b in best], "fork")
