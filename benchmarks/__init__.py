@@ -22,6 +22,16 @@ Benchmarks:
 - ``lon_model``: LaneOccupancyNet inference (paths/s) and training (samples/s), LITE and
   PAPER, batched channels-last against per-path / NCHW use of the same network, with peak
   memory (``benchmarks/bench_model.py``).
+- ``timing``: :meth:`lonplan.search.ActorPath.timed` (ruckig; nominal, early and late
+  profiles of 91 samples) per most likely path of moving vehicles, their path occupancy
+  made from the 9 s labels, against the same profiles computed with fresh ruckig objects,
+  scipy's brentq and ``Trajectory.at_time`` per sample (``benchmarks/timing_bench.py``);
+  plus :func:`lonplan.most_likely_paths` per actor-frame (no reference).
+- ``costmap``: :func:`lonplan.costmap` around the SDV of an AV2 sensor log cut to its 30
+  nearest actors (400 x 400 cells of 0.5 m, 9 one-second bins), given the predictions,
+  against full-grid per-actor shapely rasterization (its Monte Carlo part timed on a subset
+  of the samples and scaled); and end to end with LON inference
+  (``benchmarks/costmap_bench.py``).
 - ``evaluation``: the paper's evaluation per actor-frame and method (LON, MTP, UKF, constant
   velocity, and the scoring alone): predictions, 150 x 150 grids (N = 1000 Monte Carlo
   samples for mixtures), ground truth and metrics, as actor-frames per second; no reference
@@ -36,9 +46,11 @@ from benchmarks import (
     bench_grid,
     bench_model,
     bench_raster,
+    costmap_bench,
     evaluation_bench,
     load_scenes,
     paths_cells_labels,
+    timing_bench,
 )
 from benchmarks.common import Settings
 from benchmarks.harness import Row
@@ -49,6 +61,8 @@ BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
     bench_grid.NAME: bench_grid.run,
     bench_raster.NAME: bench_raster.run,
     bench_model.NAME: bench_model.run,
+    timing_bench.NAME: timing_bench.run,
+    costmap_bench.NAME: costmap_bench.run,
     evaluation_bench.NAME: evaluation_bench.run,
 }
 """Benchmark name -> function running it (one row per case; notes on skipped cases)."""
