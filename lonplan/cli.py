@@ -291,6 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.set_defaults(func=_cmd_evaluate)
 
+    from lonplan.sim.cli import register as register_simulate  # lonplan simulate
+
+    register_simulate(sub)
+
     plot = sub.add_parser("plot", help="figures").add_subparsers(dest="plot_command", required=True)
     scene = plot.add_parser("scene", help="map, actors, candidate paths and labelled cells")
     scene.add_argument("source")

@@ -1,0 +1,157 @@
+"""Oriented boxes: overlap by the separating-axis test, constant-velocity time to collision.
+
+Boxes are oriented rectangles given by their center (..., 2), heading (...), length (...)
+and width (...); every function broadcasts over the leading shape, so that one call checks
+the SDV against A actors at N times. Shapes: A actors, N times. Metres, seconds, radians
+counter-clockwise from +x.
+
+Overlap: two rectangles overlap when none of the four edge normals (two per box) separates
+their projections; boxes that only touch (gap exactly 0) do not overlap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from lonplan.geometry import FloatArray
+
+BoolArray = npt.NDArray[np.bool_]
+
+TTC_BISECTION_STEPS = 10
+"""Halvings of the sampling interval that refine the first-contact time (dt / 1024)."""
+
+
+def boxes_overlap(
+    center_a_m: npt.ArrayLike,
+    heading_a_rad: npt.ArrayLike,
+    length_a_m: npt.ArrayLike,
+    width_a_m: npt.ArrayLike,
+    center_b_m: npt.ArrayLike,
+    heading_b_rad: npt.ArrayLike,
+    length_b_m: npt.ArrayLike,
+    width_b_m: npt.ArrayLike,
+) -> BoolArray:
+    """Whether box a overlaps box b, broadcast over the leading shape (...).
+
+    Args:
+        center_a_m: (..., 2) centers of the first boxes.
+        heading_a_rad: (...) their headings.
+        length_a_m: (...) their lengths (scalars broadcast).
+        width_a_m: (...) their widths.
+        center_b_m: (..., 2) centers of the second boxes.
+        heading_b_rad: (...) their headings.
+        length_b_m: (...) their lengths.
+        width_b_m: (...) their widths.
+
+    Returns:
+        (...) True where the interiors intersect.
+    """
+    ca = np.asarray(center_a_m, dtype=np.float64)
+    cb = np.asarray(center_b_m, dtype=np.float64)
+    ha = np.asarray(heading_a_rad, dtype=np.float64)
+    hb = np.asarray(heading_b_rad, dtype=np.float64)
+    la, wa = 0.5 * np.asarray(length_a_m, np.float64), 0.5 * np.asarray(width_a_m, np.float64)
+    lb, wb = 0.5 * np.asarray(length_b_m, np.float64), 0.5 * np.asarray(width_b_m, np.float64)
+    d = cb - ca
+    fa = np.stack([np.cos(ha), np.sin(ha)], axis=-1)
+    fb = np.stack([np.cos(hb), np.sin(hb)], axis=-1)
+    # Edge normals of a: fa and its left normal; of b: fb and its left normal. In a's frame
+    # the relative rotation has cosine c and sine s; |projections| follow from them.
+    c = np.sum(fa * fb, axis=-1)
+    s = fa[..., 0] * fb[..., 1] - fa[..., 1] * fb[..., 0]
+    ac, as_ = np.abs(c), np.abs(s)
+    d_fa = d[..., 0] * fa[..., 0] + d[..., 1] * fa[..., 1]
+    d_la = -d[..., 0] * fa[..., 1] + d[..., 1] * fa[..., 0]
+    d_fb = d[..., 0] * fb[..., 0] + d[..., 1] * fb[..., 1]
+    d_lb = -d[..., 0] * fb[..., 1] + d[..., 1] * fb[..., 0]
+    separated = (
+        (np.abs(d_fa) >= la + lb * ac + wb * as_)
+        | (np.abs(d_la) >= wa + lb * as_ + wb * ac)
+        | (np.abs(d_fb) >= lb + la * ac + wa * as_)
+        | (np.abs(d_lb) >= wb + la * as_ + wa * ac)
+    )
+    return np.asarray(~separated)
+
+
+def time_to_collision(
+    ego_center_m: FloatArray,
+    ego_heading_rad: FloatArray,
+    ego_length_m: float,
+    ego_width_m: float,
+    other_center_m: FloatArray,
+    other_heading_rad: FloatArray,
+    other_velocity_mps: FloatArray,
+    other_length_m: FloatArray,
+    other_width_m: FloatArray,
+    dt_s: float,
+) -> FloatArray:
+    """First time each other box touches the ego box, both moving as given, inf if never.
+
+    The ego follows a given motion sampled at times ``0, dt, ..., (N-1) dt`` (along its path
+    at constant speed, or any other); each other actor moves with a constant velocity and
+    keeps its heading. The first sampled contact is refined by bisection between the last
+    free and the first touching sample, with the ego's pose interpolated linearly between
+    its samples (exact for straight motion).
+
+    Args:
+        ego_center_m: (N,2) ego centers at the sample times.
+        ego_heading_rad: (N,) ego headings.
+        ego_length_m: ego length.
+        ego_width_m: ego width.
+        other_center_m: (A,2) current centers of the others.
+        other_heading_rad: (A,) their headings.
+        other_velocity_mps: (A,2) their velocities.
+        other_length_m: (A,) their lengths.
+        other_width_m: (A,) their widths.
+        dt_s: time between the ego's samples.
+
+    Returns:
+        (A,) time to collision in seconds: 0 for boxes that overlap now, inf for those that
+        do not touch within ``(N-1) dt``.
+    """
+    ego_c = np.asarray(ego_center_m, np.float64)
+    ego_h = np.asarray(ego_heading_rad, np.float64)
+    oc = np.asarray(other_center_m, np.float64)
+    oh = np.asarray(other_heading_rad, np.float64)
+    ov = np.asarray(other_velocity_mps, np.float64)
+    ol = np.asarray(other_length_m, np.float64)
+    ow = np.asarray(other_width_m, np.float64)
+    n, a = len(ego_c), len(oc)
+    ttc = np.full(a, np.inf)
+    if a == 0 or n == 0:
+        return ttc
+    t = np.arange(n) * dt_s
+
+    def overlap_at(tq: FloatArray, idx: npt.NDArray[np.int64]) -> BoolArray:
+        """Overlap at times tq (M,) of the actors idx (M,)."""
+        k = np.clip(tq / dt_s, 0.0, n - 1.0)
+        k0 = np.minimum(np.floor(k).astype(np.int64), n - 1)
+        k1 = np.minimum(k0 + 1, n - 1)
+        f = (k - k0)[:, None]
+        ec = ego_c[k0] * (1.0 - f) + ego_c[k1] * f
+        dh = (ego_h[k1] - ego_h[k0] + np.pi) % (2.0 * np.pi) - np.pi
+        eh = ego_h[k0] + dh * f[:, 0]
+        return boxes_overlap(
+            ec, eh, ego_length_m, ego_width_m,
+            oc[idx] + ov[idx] * tq[:, None], oh[idx], ol[idx], ow[idx],
+        )  # fmt: skip
+
+    hits = boxes_overlap(
+        ego_c[:, None, :], ego_h[:, None], ego_length_m, ego_width_m,
+        oc[None] + ov[None] * t[:, None, None], oh[None], ol[None], ow[None],
+    )  # fmt: skip  # (N, A)
+    any_hit = hits.any(axis=0)
+    first = np.argmax(hits, axis=0)
+    ttc[any_hit & (first == 0)] = 0.0
+    refine = np.flatnonzero(any_hit & (first > 0))
+    if len(refine):
+        lo = t[first[refine] - 1]
+        hi = t[first[refine]]
+        for _ in range(TTC_BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            touching = overlap_at(mid, refine)
+            hi = np.where(touching, mid, hi)
+            lo = np.where(touching, lo, mid)
+        ttc[refine] = hi
+    return ttc

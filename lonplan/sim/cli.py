@@ -1,0 +1,136 @@
+"""``lonplan simulate``: closed-loop episodes in SUMO, and the table across predictors.
+
+``lonplan simulate --network spider --episodes 50 --predictor lon --seed 0 --out DIR``
+runs (or resumes) a run folder; ``lonplan simulate --compare DIR1 DIR2 ...`` prints the
+paired table of the runs' common episodes. Registered into the main parser by
+:func:`register` (heavy imports happen when the command runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from lonplan.errors import ConfigError
+
+    if args.compare:
+        return _compare(args)
+    if args.out is None or args.episodes is None:
+        raise ConfigError("simulate needs --out DIR and --episodes N (or --compare DIR ...)")
+    from lonplan.sim.episode import SimConfig
+    from lonplan.sim.runner import METRICS_FILE, parse_shard, simulate
+
+    config = SimConfig(
+        network=args.network,
+        predictor=args.predictor,
+        seed=args.seed,
+        warmup_s=args.warmup_s,
+        duration_s=args.duration_s,
+        drivers=args.drivers,
+        plan_preset=args.plan_preset,
+    )
+    run = simulate(
+        args.out,
+        config,
+        args.episodes,
+        shard=parse_shard(args.shard),
+        workers=args.workers,
+        progress=not args.json,
+        strip_episode=None if args.no_strip else 0,
+    )
+    agg = run.metrics["aggregate"]
+    if args.json:
+        print(json.dumps(agg, indent=2))
+    else:
+        print(
+            f"episodes: {len(run.ran)} run, {len(run.skipped)} already done, "
+            f"{len(run.failed)} failed ({run.elapsed_s:.0f} s)"
+        )
+        for episode_id, message in run.failed.items():
+            print(f"  failed {episode_id}: {message}")
+        print(_aggregate_table(config.predictor, agg))
+        print(f"metrics: {Path(args.out) / METRICS_FILE}")
+    return 1 if run.failed else 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from lonplan.errors import ConfigError
+    from lonplan.sim.metrics import compare, compare_table
+    from lonplan.sim.runner import RUN_FILE, load_episodes
+
+    runs: dict[str, list[dict[str, Any]]] = {}
+    for folder in args.compare:
+        path = Path(folder)
+        run_file = path / RUN_FILE
+        if not run_file.is_file():
+            raise ConfigError(f"{path}: not a closed-loop run folder (no {RUN_FILE})")
+        name = str(json.loads(run_file.read_text())["settings"].get("predictor", path.name))
+        if name in runs:
+            name = f"{name}:{path.name}"
+        runs[name] = load_episodes(path)
+    result = compare(runs, baseline=args.baseline, num_resamples=args.bootstrap)
+    print(json.dumps(result, indent=1) if args.json else compare_table(result))
+    return 0
+
+
+def _aggregate_table(predictor: str, agg: dict[str, Any]) -> str:
+    keys = (
+        "episodes",
+        "distance_km",
+        "at_fault_collisions",
+        "at_fault_collisions_per_km",
+        "near_misses_per_km",
+        "min_ttc_s_median",
+        "progress_m_mean",
+        "comfort_step_share",
+        "drivable_violation_step_share",
+        "fallback_rate",
+        "trajectory_share",
+        "solve_time_s_p50",
+        "solve_time_s_p99",
+        "cycle_time_s_p50",
+        "episode_wall_s_mean",
+    )
+    width = max(len(k) for k in keys)
+    lines = [f"predictor: {predictor}"]
+    lines += [f"  {k:<{width}}  {agg.get(k)}" for k in keys]
+    return "\n".join(lines)
+
+
+def register(sub: Any) -> None:
+    """Add the ``simulate`` subcommand to the main parser's subparsers."""
+    from lonplan.datagen.networks import NETWORK_CHOICES
+
+    sim = sub.add_parser(
+        "simulate",
+        help="closed loop in SUMO: the SDV driven by the planner (resumable, sharded)",
+        description="Run closed-loop episodes (the SDV driven by lonplan's planner fed by a "
+        "predictor, everyone else by SUMO's assertive drivers) into OUT/episodes/ and "
+        "OUT/metrics.json; or compare run folders with --compare.",
+    )
+    sim.add_argument("--network", choices=list(NETWORK_CHOICES), default="spider")
+    sim.add_argument("--episodes", type=int, default=None, help="episodes 0..N-1 of the run")
+    sim.add_argument(
+        "--predictor",
+        choices=["lon", "mtp", "ukf", "cv", "oracle", "sumo"],
+        default="lon",
+        help="predictor feeding the planner; sumo: SUMO drives the SDV (reference)",
+    )
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--out", default=None, help="run folder (one per predictor)")
+    sim.add_argument("--shard", default="0/1", help="I/N: episodes I, I+N, ... (0-based)")
+    sim.add_argument("--workers", type=int, default=1, help="episodes in parallel (processes)")
+    sim.add_argument("--duration-s", type=float, default=20.0, help="driven seconds")
+    sim.add_argument("--warmup-s", type=float, default=90.0, help="SUMO-only seconds first")
+    sim.add_argument("--drivers", choices=["assertive", "datagen"], default="assertive")
+    sim.add_argument("--plan-preset", default="default", help="planner preset")
+    sim.add_argument("--no-strip", action="store_true", help="skip the image strip")
+    sim.add_argument("--compare", nargs="+", default=None, metavar="DIR", help="runs to compare")
+    sim.add_argument("--baseline", default=None, help="--compare: difference baseline")
+    sim.add_argument("--bootstrap", type=int, default=2000, help="--compare: resamples")
+    sim.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    sim.set_defaults(func=_cmd_simulate)

@@ -1,0 +1,488 @@
+"""One closed-loop episode: SUMO traffic, the SDV handed to a driver, per-step safety checks.
+
+Timeline of episode ``i`` (all at SUMO's 0.1 s step):
+
+1. Inputs: network, vehicle types (assertive drivers) and routes from ``(seed, i)``
+   (:func:`lonplan.sim.sumo.build_inputs`): identical for every predictor.
+2. Warm-up of ``warmup_s`` with SUMO driving everyone; then the SDV is chosen
+   (:meth:`SumoWorld.choose_sdv`: a passenger car with ``min_route_m`` of route left, the most
+   junctions ahead), retrying every second for up to 30 s.
+3. ``history_s`` more seconds with SUMO still driving the SDV fill the history buffer
+   (predictors see a full history at the first cycle).
+4. ``duration_s`` seconds driven by the driver: every ``plan_period_s`` (0.2 s, 5 Hz) the
+   scene is built from the buffer and the SDV's route lanes from its SUMO route, the driver
+   plans, and at every 0.1 s step the SDV is moved to the plan's pose 0.1 s later
+   (:meth:`SumoWorld.move_sdv`). Time stands still while the driver plans: the planner's
+   wall time is measured and reported, not simulated.
+
+Every step records the SDV's state, its progress along its route (projection on the whole
+remaining route's lane chain, searched near the previous one), the collision and near-miss
+checks of :mod:`lonplan.sim.safety`, and whether it is on the drivable area. The episode
+ends early when the SDV reaches the end of its route (SUMO removes it).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lonplan.datagen.networks import check_network, network_for_scene
+from lonplan.datagen.traffic import STEP_S
+from lonplan.errors import ConfigError, MapWarning, SimulationError
+from lonplan.geometry import FloatArray
+from lonplan.io.sumo_net import read_sumo_net
+from lonplan.map.lane_map import LaneMap
+from lonplan.scene import ActorKind
+from lonplan.sim.boxes import boxes_overlap
+from lonplan.sim.comfort import NUPLAN_COMFORT, ComfortBounds
+from lonplan.sim.drivers import (
+    DRIVER_NAMES,
+    CycleRecord,
+    Driver,
+    PlannedMotion,
+    braking_motion,
+    make_driver,
+)
+from lonplan.sim.routes import LaneChain, project_on_polyline
+from lonplan.sim.safety import (
+    CollisionEvent,
+    DrivableArea,
+    classify_collision,
+    front_bumper_touches,
+    is_behind_rear_axle,
+    sdv_corners,
+    sdv_ttc,
+)
+from lonplan.sim.sumo import PROFILES, build_inputs, sumo_api, sumo_command
+from lonplan.sim.world import HistoryBuffer, Snapshot, SumoWorld, collision_log_count
+
+_SDV_RETRY_STEPS = 10
+_SDV_RETRIES = 30
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Settings of a closed-loop run (shared by every episode).
+
+    Attributes:
+        network: ``spider``, ``random``, ``grid`` or ``mixed`` (cycles by episode index).
+        predictor: ``lon``, ``mtp``, ``ukf``, ``cv``, ``oracle`` (feeding the planner) or
+            ``sumo`` (SUMO drives the SDV).
+        seed: run seed; episode ``i`` uses ``scene_seed(seed, i)``.
+        warmup_s: SUMO-only seconds before the SDV is chosen.
+        history_s: seconds of history buffered before the driver takes over.
+        duration_s: seconds driven by the driver.
+        plan_period_s: time between planning cycles (a multiple of 0.1 s).
+        horizon_s: prediction horizon of the cost map.
+        radius_m: vehicles within this distance of the SDV are seen (scene and checks).
+        min_route_m: the SDV needs this much route left when chosen.
+        route_lookahead_m: length of the route lanes handed to the planner.
+        drivers: SUMO driver profile (``assertive`` or ``datagen``).
+        plan_preset: the planner's config preset.
+        costmap_size_m: side of the cost map's square grid (0.5 m cells).
+        costmap_ahead_m: the grid's center lies this far ahead of the SDV.
+        mc_samples: Monte Carlo samples per trajectory mixture in the cost map.
+        ttc_horizon_s: TTC look-ahead.
+        near_miss_ttc_s: a near miss is a TTC below this.
+        comfort: comfort bounds (nuPlan's).
+    """
+
+    network: str = "spider"
+    predictor: str = "sumo"
+    seed: int = 0
+    warmup_s: float = 90.0
+    history_s: float = 3.0
+    duration_s: float = 20.0
+    plan_period_s: float = 0.2
+    horizon_s: float = 9.0
+    radius_m: float = 100.0
+    min_route_m: float = 200.0
+    route_lookahead_m: float = 250.0
+    drivers: str = "assertive"
+    plan_preset: str = "default"
+    costmap_size_m: float = 160.0
+    costmap_ahead_m: float = 30.0
+    mc_samples: int = 100
+    ttc_horizon_s: float = 3.0
+    near_miss_ttc_s: float = 1.5
+    comfort: ComfortBounds = field(default=NUPLAN_COMFORT)
+
+    def __post_init__(self) -> None:
+        check_network(self.network)
+        if self.predictor not in (*DRIVER_NAMES, "constant_speed"):
+            raise ConfigError(
+                f"unknown predictor {self.predictor!r}; expected one of {list(DRIVER_NAMES)}"
+            )
+        if self.drivers not in PROFILES:
+            raise ConfigError(f"unknown drivers {self.drivers!r}; expected one of {list(PROFILES)}")
+        for name in ("warmup_s", "history_s", "duration_s", "plan_period_s", "ttc_horizon_s"):
+            value = getattr(self, name)
+            steps = value / STEP_S
+            if not (np.isfinite(value) and value >= 0 and abs(steps - round(steps)) < 1e-6):
+                raise ConfigError(f"{name} must be a multiple of {STEP_S} s and >= 0, got {value}")
+        if self.plan_period_s <= 0 or self.duration_s <= 0:
+            raise ConfigError("plan_period_s and duration_s must be > 0")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
+            raise ConfigError(f"seed must be an integer in [0, 2**32), got {self.seed!r}")
+
+    @property
+    def plan_every_steps(self) -> int:
+        """SUMO steps between planning cycles."""
+        return round(self.plan_period_s / STEP_S)
+
+    @property
+    def num_steps(self) -> int:
+        """Steps driven by the driver."""
+        return round(self.duration_s / STEP_S)
+
+    def episode_id(self, index: int) -> str:
+        """``<network>-<seed>-<index:05d>``, the network being the episode's family."""
+        return f"{network_for_scene(self.network, index).value}-{self.seed}-{index:05d}"
+
+    def traffic_key(self) -> dict[str, object]:
+        """The settings that make the traffic (equal across the predictors of a comparison)."""
+        return {
+            "network": self.network,
+            "seed": self.seed,
+            "warmup_s": self.warmup_s,
+            "history_s": self.history_s,
+            "duration_s": self.duration_s,
+            "drivers": self.drivers,
+            "min_route_m": self.min_route_m,
+        }
+
+    def to_json(self) -> dict[str, object]:
+        """Every setting, JSON-serialisable."""
+        out = dict(self.traffic_key())
+        out.update(
+            predictor=self.predictor,
+            plan_period_s=self.plan_period_s,
+            horizon_s=self.horizon_s,
+            radius_m=self.radius_m,
+            route_lookahead_m=self.route_lookahead_m,
+            plan_preset=self.plan_preset,
+            costmap_size_m=self.costmap_size_m,
+            costmap_ahead_m=self.costmap_ahead_m,
+            mc_samples=self.mc_samples,
+            ttc_horizon_s=self.ttc_horizon_s,
+            near_miss_ttc_s=self.near_miss_ttc_s,
+        )
+        return out
+
+
+class RouteProgress:
+    """Arc length of the SDV along its route's lane chain, searched near the last value.
+
+    Args:
+        chain: the whole remaining route's lane chain at the start.
+        start_m: (2,) the SDV's position at the start.
+    """
+
+    def __init__(self, chain: LaneChain, start_m: FloatArray) -> None:
+        self.chain = chain
+        self.s_m = self._project(np.asarray(start_m), None)
+        self.start_s_m = self.s_m
+
+    def _project(self, xy_m: FloatArray, near_s_m: float | None) -> float:
+        st = self.chain.stations_s_m
+        if len(st) < 2:
+            return 0.0
+        if near_s_m is None:
+            lo, hi = 0, len(st)
+        else:
+            lo = max(0, int(np.searchsorted(st, near_s_m - 10.0)) - 1)
+            hi = min(len(st), int(np.searchsorted(st, near_s_m + 40.0)) + 1)
+        s, _ = project_on_polyline(self.chain.centerline_m[lo:hi], st[lo:hi], xy_m)
+        return s
+
+    def update(self, xy_m: FloatArray) -> float:
+        """Progress (m) from the start after moving to ``xy_m``; never decreases."""
+        self.s_m = max(self.s_m, self._project(np.asarray(xy_m), self.s_m))
+        return self.s_m - self.start_s_m
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeTrace:
+    """What one episode recorded, step by step (T steps, 0.1 s apart).
+
+    Attributes:
+        episode_id: the episode.
+        sdv_id: the SDV's SUMO id.
+        time_s: (T,) episode time (0 = the driver takes over).
+        sdv_xy_m: (T,2) SDV box center.
+        sdv_heading_rad: (T,) SDV heading.
+        sdv_speed_mps: (T,) SDV speed.
+        sdv_length_m / sdv_width_m: SDV size.
+        progress_m: (T,) arc length along the route since the start.
+        min_ttc_s: (T,) smallest TTC with any actor (inf: none within the horizon).
+        in_contact: (T,) the SDV touches some actor.
+        on_drivable: (T,) every SDV corner is on the drivable area.
+        collisions: the collision events.
+        near_miss_events: (actor id, time) of each first near-miss step with an actor.
+        cycles: one record per planning cycle.
+        snapshots: the per-step snapshots (for figures).
+        motions: (T,) the motion followed at each step (None under SUMO's control).
+        ended: ``"duration"`` or ``"route_end"``.
+        sumo_collisions: collisions SUMO logged among all vehicles (SDV included).
+        timings_s: wall time of the phases (build, warmup, loop, total).
+        lane_map: the network's map (for figures).
+    """
+
+    episode_id: str
+    sdv_id: str
+    time_s: FloatArray = field(repr=False)
+    sdv_xy_m: FloatArray = field(repr=False)
+    sdv_heading_rad: FloatArray = field(repr=False)
+    sdv_speed_mps: FloatArray = field(repr=False)
+    sdv_length_m: float
+    sdv_width_m: float
+    progress_m: FloatArray = field(repr=False)
+    min_ttc_s: FloatArray = field(repr=False)
+    in_contact: np.ndarray = field(repr=False)
+    on_drivable: np.ndarray = field(repr=False)
+    collisions: tuple[CollisionEvent, ...]
+    near_miss_events: tuple[tuple[str, float], ...]
+    cycles: tuple[CycleRecord, ...] = field(repr=False)
+    snapshots: tuple[Snapshot, ...] = field(repr=False)
+    motions: tuple[PlannedMotion | None, ...] = field(repr=False)
+    ended: str
+    sumo_collisions: int
+    timings_s: dict[str, float] = field(repr=False)
+    lane_map: LaneMap = field(repr=False)
+
+
+def run_episode(
+    config: SimConfig,
+    index: int,
+    work_dir: Path | None = None,
+    driver: Driver | None = None,
+) -> EpisodeTrace:
+    """Run episode ``index`` of ``config`` (see the module docstring).
+
+    Args:
+        config: the run's settings.
+        index: the episode index (its seed is ``scene_seed(config.seed, index)``).
+        work_dir: folder for SUMO's files (a temporary one, removed, when None).
+        driver: the SDV's driver; None: the one ``config.predictor`` names.
+
+    Returns:
+        The episode's trace.
+
+    Raises:
+        SimulationError: SUMO failed, or no car qualified as the SDV.
+    """
+    started = time.perf_counter()
+    own_work = work_dir is None
+    work = Path(tempfile.mkdtemp(prefix="lonplan_sim_")) if work_dir is None else Path(work_dir)
+    try:
+        return _run(config, index, work, driver, started)
+    finally:
+        if own_work:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def _run(
+    config: SimConfig, index: int, work: Path, driver: Driver | None, started: float
+) -> EpisodeTrace:
+    episode_id = config.episode_id(index)
+    kind = network_for_scene(config.network, index)
+    settle_s = config.warmup_s + _SDV_RETRIES * _SDV_RETRY_STEPS * STEP_S
+    end_s = settle_s + config.history_s + config.duration_s + 1.0
+    inputs = build_inputs(config.seed, index, kind, end_s, PROFILES[config.drivers], work)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)
+        lane_map = read_sumo_net(inputs.net_path, map_id=episode_id)
+    drivable = DrivableArea(lane_map)
+    if driver is None:
+        driver = make_driver(
+            config.predictor,
+            config.plan_preset,
+            config.costmap_size_m,
+            config.costmap_ahead_m,
+            config.mc_samples,
+        )
+    kinds = {t.type_id: t.kind for t in inputs.types}
+    api, _ = sumo_api()
+    built = time.perf_counter()
+    collision_log = work / "collisions.xml"
+    with SumoWorld(
+        api, sumo_command(inputs, end_s, collision_log), lane_map, inputs.types, config.radius_m
+    ) as world:
+        world.step(round(config.warmup_s / STEP_S))
+        sdv_id = world.choose_sdv(config.min_route_m)
+        tries = 0
+        while sdv_id is None and tries < _SDV_RETRIES:
+            world.step(_SDV_RETRY_STEPS)
+            sdv_id = world.choose_sdv(config.min_route_m)
+            tries += 1
+        if sdv_id is None:
+            raise SimulationError(
+                f"episode {episode_id}: no passenger car with {config.min_route_m} m of route "
+                f"left after {settle_s:.0f} s"
+            )
+        world.set_sdv(sdv_id, controlled=False)
+        world.step()
+        history = HistoryBuffer(config.history_s)
+        for _ in range(history.max_steps - 1):
+            history.push(world.snapshot())
+            world.step()
+        warmed = time.perf_counter()
+        trace = _drive(config, world, history, driver, drivable, episode_id, kinds)
+        world.close()
+    done = time.perf_counter()
+    return _with(
+        trace,
+        sumo_collisions=collision_log_count(collision_log),
+        timings_s={
+            "build": round(built - started, 3),
+            "warmup": round(warmed - built, 3),
+            "loop": round(done - warmed, 3),
+            "total": round(done - started, 3),
+        },
+    )
+
+
+def _with(trace: EpisodeTrace, **changes: object) -> EpisodeTrace:
+    import dataclasses
+
+    return dataclasses.replace(trace, **changes)  # type: ignore[arg-type]
+
+
+def _drive(
+    config: SimConfig,
+    world: SumoWorld,
+    history: HistoryBuffer,
+    driver: Driver,
+    drivable: DrivableArea,
+    episode_id: str,
+    kinds: Mapping[str, ActorKind],
+) -> EpisodeTrace:
+    assert world.sdv_id is not None
+    sdv_id = world.sdv_id
+    snap = world.snapshot()
+    history.push(snap)
+    t0 = snap.time_s
+    length, width = float(snap.length_m[0]), float(snap.width_m[0])
+    whole = world.lane_chain(sdv_id, snap.lane_ids[0], int(snap.route_index[0]), float("inf"))
+    progress = RouteProgress(whole, snap.center_m[0])
+    if driver.controls:
+        world.take_control()
+    driver.start(world)
+
+    times, xys, headings, speeds, prog, ttcs, contact, on_area = ([] for _ in range(8))
+    snaps: list[Snapshot] = []
+    motions: list[PlannedMotion | None] = []
+    cycles: list[CycleRecord] = []
+    collisions: list[CollisionEvent] = []
+    near: list[tuple[str, float]] = []
+    touching: set[str] = set()
+    near_now: set[str] = set()
+    motion: PlannedMotion | None = None
+    motion_t0 = t0
+    route: LaneChain | None = None
+    ended = "duration"
+    for k in range(config.num_steps + 1):
+        if k > 0:
+            if not world.sdv_present():
+                ended = "route_end"
+                break
+            snap = world.snapshot()
+            history.push(snap)
+        now = snap.time_s - t0
+        center, heading, speed = (
+            snap.center_m[0],
+            float(snap.heading_rad[0]),
+            float(snap.speed_mps[0]),
+        )
+        if k % config.plan_every_steps == 0 and k < config.num_steps:
+            route = world.lane_chain(
+                sdv_id, snap.lane_ids[0], int(snap.route_index[0]), config.route_lookahead_m
+            )
+            scene = history.scene(episode_id, world.lane_map, kinds)
+            planned, record = driver.plan(scene, route, world, now, config.horizon_s)
+            if driver.controls and planned is None:
+                planned = braking_motion(center, heading, speed, config.horizon_s)
+            motion, motion_t0 = planned, snap.time_s
+            cycles.append(record)
+        # --- checks of this step -----------------------------------------------------
+        others = slice(1, None)
+        oc, oh = snap.center_m[others], snap.heading_rad[others]
+        ol, ow = snap.length_m[others], snap.width_m[others]
+        hits = boxes_overlap(center, heading, length, width, oc, oh, ol, ow)
+        corners = sdv_corners(center, heading, length, width)
+        on = bool(drivable.contains(corners).all())
+        ids = snap.ids[1:]
+        for j in np.flatnonzero(hits):
+            vid = ids[j]
+            if vid in touching:
+                continue
+            behind = bool(is_behind_rear_axle(center, heading, length, oc[j : j + 1])[0])
+            front = bool(
+                front_bumper_touches(center, heading, length, width, oc[j], oh[j], ol[j], ow[j])
+            )
+            kind, fault = classify_collision(
+                speed,
+                float(snap.speed_mps[j + 1]),
+                behind,
+                front,
+                (not on) or drivable.straddles_lanes(corners),
+            )
+            collisions.append(
+                CollisionEvent(now, vid, kind, fault, speed, float(snap.speed_mps[j + 1]))
+            )
+        touching = {ids[j] for j in np.flatnonzero(hits)}
+        ttc = sdv_ttc(
+            route, center, heading, speed, length, width,
+            oc, oh, snap.velocity_mps[others], ol, ow, config.ttc_horizon_s,
+        )  # fmt: skip
+        ttc_free = np.where(hits, np.inf, ttc)
+        close = {ids[j] for j in np.flatnonzero(ttc_free < config.near_miss_ttc_s)}
+        near.extend((vid, now) for vid in sorted(close - near_now))
+        near_now = close
+        times.append(now)
+        xys.append(center)
+        headings.append(heading)
+        speeds.append(speed)
+        prog.append(progress.update(center))
+        ttcs.append(float(ttc_free.min()) if len(ttc_free) else np.inf)
+        contact.append(bool(hits.any()))
+        on_area.append(on)
+        snaps.append(snap)
+        motions.append(motion)
+        if k == config.num_steps:
+            break
+        if driver.controls:
+            assert motion is not None
+            xy, h, v, _ = motion.at(snap.time_s + STEP_S - motion_t0)
+            world.move_sdv(xy, h, v)
+        world.step()
+    return EpisodeTrace(
+        episode_id=episode_id,
+        sdv_id=sdv_id,
+        time_s=np.asarray(times, dtype=np.float64),
+        sdv_xy_m=np.asarray(xys, dtype=np.float64).reshape(-1, 2),
+        sdv_heading_rad=np.asarray(headings, dtype=np.float64),
+        sdv_speed_mps=np.asarray(speeds, dtype=np.float64),
+        sdv_length_m=length,
+        sdv_width_m=width,
+        progress_m=np.asarray(prog, dtype=np.float64),
+        min_ttc_s=np.asarray(ttcs, dtype=np.float64),
+        in_contact=np.asarray(contact, dtype=bool),
+        on_drivable=np.asarray(on_area, dtype=bool),
+        collisions=tuple(collisions),
+        near_miss_events=tuple(near),
+        cycles=tuple(cycles),
+        snapshots=tuple(snaps),
+        motions=tuple(motions),
+        ended=ended,
+        sumo_collisions=0,
+        timings_s={},
+        lane_map=world.lane_map,
+    )

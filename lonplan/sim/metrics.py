@@ -1,0 +1,392 @@
+"""Closed-loop metrics (nuPlan style) per episode, over a run, and compared across predictors.
+
+Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.EpisodeTrace`):
+
+- ``at_fault_collisions`` / ``collisions``: collision events (first contact per actor) with
+  the SDV at fault / in all (:mod:`lonplan.sim.safety`);
+- ``distance_km``: distance the SDV drove; ``progress_m``: arc length along its route;
+- ``near_misses``: near-miss events (TTC < 1.5 s with an actor it does not touch);
+  ``near_miss_steps``: steps with one; ``min_ttc_s``: the smallest TTC, capped at the TTC
+  horizon (3 s: "no conflict within 3 s");
+- ``comfort_step_share``: share of steps within every nuPlan comfort bound
+  (:mod:`lonplan.sim.comfort`), ``comfortable``: all of them; ``comfort_within``: share per
+  channel;
+- ``drivable_violation_steps``: steps with an SDV corner off the drivable area;
+- planning: ``plan_cycles``, ``fallback_cycles``, ``cycles_with_trajectory``,
+  ``solve_time_s`` (each cycle's QP time; p50 / p99 over the run) and ``cycle_time_s``
+  (whole cycle: prediction, cost map, plan).
+
+Over a run (:func:`aggregate`): sums and rates per km pooled over episodes (sum of events /
+sum of km), means of the per-episode values, pooled comfort and drivable shares, pooled
+percentiles of the solve and cycle times, and the wall time per episode.
+
+Across predictors (:func:`compare`): episodes paired by id (same seed, same traffic); for
+each metric the mean per predictor and the difference to a baseline predictor, with a
+percentile bootstrap interval over episodes (the same resamples for every predictor, so the
+differences are paired; ratio metrics such as collisions per km are resampled as ratios of
+sums).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lonplan.datagen.traffic import STEP_S
+from lonplan.sim.comfort import CHANNELS, comfort_signals
+from lonplan.sim.episode import EpisodeTrace, SimConfig
+
+METRICS_FORMAT_VERSION = 1
+
+EPISODE_KEYS: tuple[str, ...] = (
+    "episode_id",
+    "sdv_id",
+    "steps",
+    "ended",
+    "at_fault_collisions",
+    "collisions",
+    "collision_events",
+    "distance_km",
+    "progress_m",
+    "near_misses",
+    "near_miss_steps",
+    "min_ttc_s",
+    "comfort_step_share",
+    "comfortable",
+    "comfort_within",
+    "drivable_violation_steps",
+    "plan_cycles",
+    "fallback_cycles",
+    "cycles_with_trajectory",
+    "statuses",
+    "solve_time_s",
+    "cycle_time_s",
+    "sumo_collisions",
+    "timings_s",
+)
+"""Keys of an episode's result (see the module docstring)."""
+
+AGGREGATE_KEYS: tuple[str, ...] = (
+    "episodes",
+    "steps",
+    "distance_km",
+    "at_fault_collisions",
+    "at_fault_collisions_per_km",
+    "at_fault_collisions_per_episode",
+    "collisions",
+    "collisions_per_km",
+    "near_misses",
+    "near_misses_per_km",
+    "near_miss_step_share",
+    "min_ttc_s_median",
+    "min_ttc_s_min",
+    "progress_m_mean",
+    "comfort_step_share",
+    "comfortable_episode_share",
+    "drivable_violation_step_share",
+    "plan_cycles",
+    "fallback_rate",
+    "trajectory_share",
+    "solve_time_s_p50",
+    "solve_time_s_p99",
+    "cycle_time_s_p50",
+    "cycle_time_s_p99",
+    "episode_wall_s_mean",
+)
+"""Keys of a run's aggregate."""
+
+
+def _r(x: float, nd: int = 4) -> float | None:
+    return None if not math.isfinite(x) else round(float(x), nd)
+
+
+def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
+    """The metrics of one episode as a JSON-serialisable dict (keys :data:`EPISODE_KEYS`)."""
+    steps = len(trace.time_s)
+    signals = comfort_signals(trace.sdv_speed_mps, trace.sdv_heading_rad, STEP_S, config.comfort)
+    moved = np.linalg.norm(np.diff(trace.sdv_xy_m, axis=0), axis=1) if steps > 1 else np.zeros(0)
+    cycles = trace.cycles
+    solve = [c.solve_time_s for c in cycles if c.solve_time_s is not None]
+    statuses: dict[str, int] = {}
+    for c in cycles:
+        statuses[c.status] = statuses.get(c.status, 0) + 1
+    min_ttc = float(np.min(trace.min_ttc_s)) if steps else math.inf
+    return {
+        "episode_id": trace.episode_id,
+        "sdv_id": trace.sdv_id,
+        "steps": steps,
+        "ended": trace.ended,
+        "at_fault_collisions": sum(e.at_fault for e in trace.collisions),
+        "collisions": len(trace.collisions),
+        "collision_events": [e.to_json() for e in trace.collisions],
+        "distance_km": round(float(moved.sum()) / 1000.0, 6),
+        "progress_m": round(float(trace.progress_m[-1]) if steps else 0.0, 3),
+        "near_misses": len(trace.near_miss_events),
+        "near_miss_steps": int(np.sum(trace.min_ttc_s < config.near_miss_ttc_s)),
+        "min_ttc_s": round(min(min_ttc, config.ttc_horizon_s), 4),
+        "comfort_step_share": round(float(signals.comfortable.mean()) if steps else 1.0, 6),
+        "comfortable": bool(signals.comfortable.all()),
+        "comfort_within": {ch: round(float(signals.within[ch].mean()), 6) for ch in CHANNELS},
+        "drivable_violation_steps": int((~trace.on_drivable).sum()),
+        "plan_cycles": len(cycles),
+        "fallback_cycles": sum(c.fallback for c in cycles),
+        "cycles_with_trajectory": sum(c.has_trajectory for c in cycles),
+        "statuses": statuses,
+        "solve_time_s": [round(s, 6) for s in solve],
+        "cycle_time_s": [round(c.cycle_time_s, 6) for c in cycles],
+        "sumo_collisions": trace.sumo_collisions,
+        "timings_s": dict(trace.timings_s),
+    }
+
+
+def _percentile(values: Sequence[float], q: float) -> float | None:
+    return _r(float(np.percentile(values, q)), 6) if len(values) else None
+
+
+def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The run's aggregate over episode results (keys :data:`AGGREGATE_KEYS`)."""
+    n = len(episodes)
+    km = sum(float(e["distance_km"]) for e in episodes)
+    steps = sum(int(e["steps"]) for e in episodes)
+
+    def total(key: str) -> int:
+        return sum(int(e[key]) for e in episodes)
+
+    def per_km(key: str) -> float | None:
+        return _r(total(key) / km) if km > 0 else None
+
+    solve = [s for e in episodes for s in e["solve_time_s"]]
+    cycle = [s for e in episodes for s in e["cycle_time_s"]]
+    cycles = total("plan_cycles")
+    ttc = [float(e["min_ttc_s"]) for e in episodes]
+    return {
+        "episodes": n,
+        "steps": steps,
+        "distance_km": round(km, 4),
+        "at_fault_collisions": total("at_fault_collisions"),
+        "at_fault_collisions_per_km": per_km("at_fault_collisions"),
+        "at_fault_collisions_per_episode": _r(total("at_fault_collisions") / n) if n else None,
+        "collisions": total("collisions"),
+        "collisions_per_km": per_km("collisions"),
+        "near_misses": total("near_misses"),
+        "near_misses_per_km": per_km("near_misses"),
+        "near_miss_step_share": _r(total("near_miss_steps") / steps, 6) if steps else None,
+        "min_ttc_s_median": _r(float(np.median(ttc))) if n else None,
+        "min_ttc_s_min": _r(min(ttc)) if n else None,
+        "progress_m_mean": _r(float(np.mean([e["progress_m"] for e in episodes])), 3)
+        if n
+        else None,
+        "comfort_step_share": _r(
+            sum(float(e["comfort_step_share"]) * int(e["steps"]) for e in episodes) / steps, 6
+        )
+        if steps
+        else None,
+        "comfortable_episode_share": _r(sum(bool(e["comfortable"]) for e in episodes) / n)
+        if n
+        else None,
+        "drivable_violation_step_share": _r(total("drivable_violation_steps") / steps, 6)
+        if steps
+        else None,
+        "plan_cycles": cycles,
+        "fallback_rate": _r(total("fallback_cycles") / cycles, 6) if cycles else None,
+        "trajectory_share": _r(total("cycles_with_trajectory") / cycles, 6) if cycles else None,
+        "solve_time_s_p50": _percentile(solve, 50),
+        "solve_time_s_p99": _percentile(solve, 99),
+        "cycle_time_s_p50": _percentile(cycle, 50),
+        "cycle_time_s_p99": _percentile(cycle, 99),
+        "episode_wall_s_mean": _r(
+            float(np.mean([e["timings_s"].get("total", math.nan) for e in episodes])), 3
+        )
+        if n
+        else None,
+    }
+
+
+# --- comparison ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CompareMetric:
+    """A metric of the comparison table.
+
+    Attributes:
+        name: column name.
+        numerator: episode key summed (or averaged).
+        denominator: episode key of the ratio's denominator (None: a mean over episodes).
+        better: ``"lower"`` or ``"higher"``.
+    """
+
+    name: str
+    numerator: str
+    denominator: str | None
+    better: str
+
+
+COMPARE_METRICS: tuple[CompareMetric, ...] = (
+    CompareMetric("at-fault coll./km", "at_fault_collisions", "distance_km", "lower"),
+    CompareMetric("at-fault coll./ep", "at_fault_collisions", None, "lower"),
+    CompareMetric("near misses/km", "near_misses", "distance_km", "lower"),
+    CompareMetric("min TTC (s)", "min_ttc_s", None, "higher"),
+    CompareMetric("progress (m)", "progress_m", None, "higher"),
+    CompareMetric("comfort steps", "comfort_step_share", None, "higher"),
+    CompareMetric("off-road steps", "drivable_violation_steps", "steps", "lower"),
+)
+"""Columns of :func:`compare`'s table."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A value with its bootstrap percentile interval."""
+
+    value: float
+    low: float
+    high: float
+
+    def text(self, nd: int = 3) -> str:
+        """``value [low, high]``."""
+        return f"{self.value:.{nd}f} [{self.low:.{nd}f}, {self.high:.{nd}f}]"
+
+    def to_json(self) -> dict[str, float]:
+        """A JSON-serialisable dict."""
+        return {"value": self.value, "low": self.low, "high": self.high}
+
+
+def paired_bootstrap(
+    numerators: Mapping[str, np.ndarray],
+    denominators: Mapping[str, np.ndarray] | None,
+    baseline: str,
+    num_resamples: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> tuple[dict[str, Interval], dict[str, Interval]]:
+    """Values per method and differences to ``baseline``, resampling episodes in pairs.
+
+    Args:
+        numerators: method -> (E,) per-episode values (paired: same episodes, same order).
+        denominators: method -> (E,) per-episode denominators for a ratio of sums, or None
+            for a mean.
+        baseline: the method the differences are taken against.
+        num_resamples: bootstrap resamples.
+        seed: resampling seed.
+        confidence: interval coverage.
+
+    Returns:
+        (method -> value interval, method -> interval of method - baseline).
+    """
+    names = list(numerators)
+    e = len(next(iter(numerators.values()))) if names else 0
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, e, size=(num_resamples, e)) if e else np.zeros((0, 0), int)
+    tail = 50.0 * (1.0 - confidence)
+
+    def stat(v: np.ndarray, d: np.ndarray | None, idx: np.ndarray | None) -> np.ndarray:
+        if idx is None:
+            if d is None:
+                return np.asarray(v.mean())
+            return np.asarray(v.sum() / d.sum() if d.sum() > 0 else np.nan)
+        if d is None:
+            return np.asarray(v[idx].mean(axis=1))
+        den = d[idx].sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.asarray(np.where(den > 0, v[idx].sum(axis=1) / den, np.nan))
+
+    values: dict[str, Interval] = {}
+    samples: dict[str, np.ndarray] = {}
+    for name in names:
+        v = np.asarray(numerators[name], dtype=np.float64)
+        d = None if denominators is None else np.asarray(denominators[name], dtype=np.float64)
+        point = float(stat(v, d, None))
+        boot = stat(v, d, draws) if e else np.array([np.nan])
+        samples[name] = boot
+        lo, hi = _nanpercentile(boot, tail), _nanpercentile(boot, 100.0 - tail)
+        values[name] = Interval(point, lo, hi)
+    diffs: dict[str, Interval] = {}
+    for name in names:
+        if name == baseline:
+            continue
+        boot = samples[name] - samples[baseline]
+        point = values[name].value - values[baseline].value
+        diffs[name] = Interval(point, _nanpercentile(boot, tail), _nanpercentile(boot, 100 - tail))
+    return values, diffs
+
+
+def _nanpercentile(x: np.ndarray, q: float) -> float:
+    finite = x[np.isfinite(x)]
+    return float(np.percentile(finite, q)) if len(finite) else math.nan
+
+
+def compare(
+    runs: Mapping[str, Sequence[Mapping[str, Any]]],
+    baseline: str | None = None,
+    num_resamples: int = 2000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Paired comparison of runs (predictor -> episode results) on their common episodes.
+
+    Returns:
+        ``{"baseline", "episodes" (the common ids), "metrics": {column: {"values": {pred:
+        interval}, "differences": {pred: interval}, "better"}}}``.
+    """
+    if not runs:
+        return {"baseline": baseline, "episodes": [], "metrics": {}}
+    names = list(runs)
+    base = baseline if baseline is not None else names[0]
+    by_id = {name: {e["episode_id"]: e for e in eps} for name, eps in runs.items()}
+    common = sorted(set.intersection(*(set(v) for v in by_id.values())))
+    out: dict[str, Any] = {"baseline": base, "episodes": common, "metrics": {}}
+    for metric in COMPARE_METRICS:
+        num = {n: np.array([float(by_id[n][i][metric.numerator]) for i in common]) for n in names}
+        den = None
+        if metric.denominator is not None:
+            den = {
+                n: np.array([float(by_id[n][i][metric.denominator]) for i in common]) for n in names
+            }
+        values, diffs = paired_bootstrap(num, den, base, num_resamples, seed)
+        out["metrics"][metric.name] = {
+            "values": {n: v.to_json() for n, v in values.items()},
+            "differences": {n: v.to_json() for n, v in diffs.items()},
+            "better": metric.better,
+        }
+    return out
+
+
+def compare_table(result: Mapping[str, Any]) -> str:
+    """The comparison as a text table: rows predictors, columns metrics (value [95 % CI]).
+
+    Below each non-baseline predictor's row, its paired differences to the baseline.
+    """
+    metrics = result["metrics"]
+    if not metrics:
+        return "no runs to compare"
+    names = list(next(iter(metrics.values()))["values"])
+    cols = list(metrics)
+    lines = [
+        f"{len(result['episodes'])} paired episodes; baseline {result['baseline']}; "
+        "value [95 % bootstrap interval], second row: difference to the baseline",
+    ]
+    width = 26
+    lines.append(f"{'predictor':<10}" + "".join(f"{c:>{width}}" for c in cols))
+    for name in names:
+        row = f"{name:<10}"
+        diff_row = f"{'':<10}"
+        for c in cols:
+            v = metrics[c]["values"][name]
+            row += f"{_fmt(v):>{width}}"
+            d = metrics[c]["differences"].get(name)
+            diff_row += f"{('d ' + _fmt(d)) if d else '':>{width}}"
+        lines.append(row)
+        if name != result["baseline"]:
+            lines.append(diff_row)
+    return "\n".join(lines)
+
+
+def _fmt(v: Mapping[str, float] | None) -> str:
+    if v is None:
+        return ""
+    value, low, high = v["value"], v["low"], v["high"]
+    nd = 2 if max(abs(value), abs(low), abs(high)) >= 10 else 3
+    return f"{value:.{nd}f} [{low:.{nd}f},{high:.{nd}f}]"

@@ -1,0 +1,291 @@
+"""SUMO routes (edge sequences) as chains of lanes of a :class:`LaneMap` read from the net.
+
+A SUMO lane id is its edge id, ``_`` and its index (internal junction lanes too:
+``:J3_0_0`` belongs to the internal edge ``:J3_0``), so the map's lanes group by edge
+without the network file. A route's lane chain follows the map's successors only (normal
+lane -> internal lanes -> next route edge), so it is a path of the lane graph:
+
+- Backwards over the route's edges, each edge keeps the lanes from which the rest of the
+  chain can be reached; where no lane of an edge leads on (the route needs a lane change on
+  a later edge), the chain is cut there and the next call, further along, goes on.
+- The chain starts on the vehicle's lane where that lane leads on, else on the nearest
+  (by lane index) lane of its edge that does: the planner then changes lanes at once.
+- Between two edges, the connection whose target lane keeps the chain going is taken;
+  among several, the one with the smallest change of lane index.
+- SUMO's lane of a vehicle is its front bumper's, so the chain also reaches back
+  ``back_m`` (15 m) over the predecessors on the route: the box center may still be on the
+  lane before.
+
+Shapes: S stations along the chain.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from lonplan.geometry import FloatArray, arc_length
+from lonplan.map.lane_map import LaneMap
+
+_MAX_INTERNAL_HOPS = 6  # internal lanes in a row inside one junction (SUMO splits them)
+
+
+def edge_of(lane_id: str) -> str:
+    """The SUMO edge id of a lane id (``"E3_1"`` -> ``"E3"``, ``":J0_2_0"`` -> ``":J0_2"``)."""
+    return lane_id.rsplit("_", 1)[0]
+
+
+def lane_index_of(lane_id: str) -> int:
+    """The SUMO lane index of a lane id (``"E3_1"`` -> 1); -1 where it has none."""
+    tail = lane_id.rsplit("_", 1)[-1]
+    return int(tail) if tail.isdigit() else -1
+
+
+@dataclass(frozen=True, eq=False)
+class LaneChain:
+    """A lane sequence of the map that follows a route, and its centerline.
+
+    Attributes:
+        lane_ids: the lanes, each a successor of the one before.
+        centerline_m: (S,2) the lanes' station centerlines concatenated (joints once).
+        stations_s_m: (S,) arc length along ``centerline_m`` from the first lane's start.
+        station_lane_index: (S,) index into ``lane_ids`` of each station's lane.
+    """
+
+    lane_ids: tuple[str, ...]
+    centerline_m: FloatArray = field(repr=False)
+    stations_s_m: FloatArray = field(repr=False)
+    station_lane_index: npt.NDArray[np.int64] = field(repr=False)
+
+    def station_speed_limit_mps(self, lane_map: LaneMap) -> FloatArray:
+        """(S,) the speed limit of each station's lane, NaN where the map has none."""
+        limits = np.array(
+            [
+                np.nan
+                if lane_map.lanes[lid].speed_limit_mps is None
+                else lane_map.lanes[lid].speed_limit_mps
+                for lid in self.lane_ids
+            ],
+            dtype=np.float64,
+        )
+        return limits[self.station_lane_index] if len(limits) else np.zeros(0)
+
+    @property
+    def length_m(self) -> float:
+        """Arc length of the chain."""
+        return float(self.stations_s_m[-1]) if len(self.stations_s_m) else 0.0
+
+
+class RouteLanes:
+    """Lane chains of SUMO routes on one map (caches the per-edge lane groups).
+
+    Args:
+        lane_map: the map read from the SUMO network (:func:`lonplan.io.sumo_net.read_sumo_net`).
+    """
+
+    def __init__(self, lane_map: LaneMap) -> None:
+        self.lane_map = lane_map
+        groups: dict[str, list[str]] = {}
+        for lid in lane_map.lane_ids:
+            groups.setdefault(edge_of(lid), []).append(lid)
+        self._edge_lanes = {e: tuple(sorted(v, key=lane_index_of)) for e, v in groups.items()}
+        self._links: dict[tuple[str, str], tuple[tuple[str, ...], ...]] = {}
+
+    def edge_lanes(self, edge_id: str) -> tuple[str, ...]:
+        """Lanes of an edge in the map (by index); empty for an edge the map lacks."""
+        return self._edge_lanes.get(edge_id, ())
+
+    def links(self, lane_id: str, next_edge: str) -> tuple[tuple[str, ...], ...]:
+        """Ways from a lane to a lane of ``next_edge``: internal lanes then the target lane."""
+        key = (lane_id, next_edge)
+        if key not in self._links:
+            found: list[tuple[str, ...]] = []
+            stack: list[tuple[str, ...]] = [(s,) for s in self.lane_map.lane(lane_id).successors]
+            while stack:
+                way = stack.pop()
+                last = way[-1]
+                if edge_of(last) == next_edge:
+                    found.append(way)
+                elif self.lane_map.lanes[last].is_intersection and len(way) <= _MAX_INTERNAL_HOPS:
+                    stack.extend((*way, s) for s in self.lane_map.lanes[last].successors)
+            self._links[key] = tuple(sorted(found, key=lambda w: (len(w), w)))
+        return self._links[key]
+
+    def chain(
+        self,
+        route_edges: Sequence[str],
+        route_index: int,
+        lane_id: str,
+        max_length_m: float = float("inf"),
+        back_m: float = 15.0,
+    ) -> LaneChain:
+        """The lane chain of a vehicle on its route, from its current lane on.
+
+        Args:
+            route_edges: the route's edge ids.
+            route_index: index of the vehicle's current edge in the route (SUMO's
+                ``getRouteIndex``; on a junction's internal lane, the edge before it).
+            lane_id: the vehicle's current lane (a normal or an internal lane).
+            max_length_m: stop adding edges once the chain is this long.
+            back_m: the chain starts this far behind the current lane's start (or less,
+                where the route has no lane there).
+
+        Returns:
+            The chain; at least the current lane where it is in the map, else empty.
+        """
+        forward = self._forward(route_edges, route_index, lane_id, max_length_m)
+        if not forward:
+            return _make_chain(self.lane_map, ())
+        behind = self._behind(forward[0], route_edges, route_index, back_m)
+        lanes = (*behind, *forward)
+        for a, b in itertools.pairwise(lanes):
+            assert b in self.lane_map.lanes[a].successors, f"route chain {a} -> {b}"
+        return _make_chain(self.lane_map, lanes)
+
+    def _behind(
+        self, first: str, route_edges: Sequence[str], route_index: int, back_m: float
+    ) -> tuple[str, ...]:
+        """Predecessor lanes on the route, nearest last, up to ``back_m`` long."""
+        wanted = {
+            route_edges[i] for i in (route_index - 1, route_index) if 0 <= i < len(route_edges)
+        }
+        out: list[str] = []
+        total, current = 0.0, first
+        while total < back_m:
+            preds = self.lane_map.lanes[current].predecessors
+            if not preds:
+                break
+            on_route = [p for p in preds if edge_of(p) in wanted]
+            internal = [p for p in preds if self.lane_map.lanes[p].is_intersection]
+            feeding = [
+                p for p in internal
+                if any(edge_of(q) in wanted for q in self.lane_map.lanes[p].predecessors)
+            ]  # fmt: skip
+            pick = (on_route or feeding or internal or list(preds))[0]
+            if pick in out or pick == first:
+                break
+            out.append(pick)
+            total += self.lane_map.lanes[pick].length_m
+            current = pick
+        return tuple(reversed(out))
+
+    def _forward(
+        self, route_edges: Sequence[str], route_index: int, lane_id: str, max_length_m: float
+    ) -> tuple[str, ...]:
+        edges = list(route_edges[max(route_index, 0) :])
+        if lane_id not in self.lane_map.lanes:
+            return ()
+        prefix: tuple[str, ...] = ()
+        on_internal = self.lane_map.lanes[lane_id].is_intersection or edge_of(lane_id) != (
+            edges[0] if edges else None
+        )
+        if on_internal:
+            # Inside a junction (SUMO's route index is the edge before it): reach the next
+            # route edge through the internal lanes; no lane change is possible here.
+            if len(edges) < 2:
+                return (lane_id,)
+            ways = self._ways_from_internal(lane_id, edges[1])
+            if not ways:
+                return (lane_id,)
+            edges = self._within_length(edges[1:], max_length_m)
+            ok = self._reachable(edges)
+            way = ([w for w in ways if w[-1] in ok[0]] or ways)[0]
+            prefix = () if way == (lane_id,) else (lane_id, *way[:-1])
+            start = way[-1]
+            if start not in ok[0]:
+                return (*prefix, start)
+        else:
+            edges = self._within_length(edges, max_length_m)
+            ok = self._reachable(edges)
+            if not ok[0]:
+                return (lane_id,)
+            if lane_id in ok[0]:
+                start = lane_id
+            else:  # change lanes at once to one that leads on
+                idx = lane_index_of(lane_id)
+                start = min(ok[0], key=lambda lid: (abs(lane_index_of(lid) - idx), lid))
+        lanes = [*prefix, start]
+        current = start
+        for k in range(1, len(ok)):
+            if not ok[k]:
+                break
+            ways = [w for w in self.links(current, edges[k]) if w[-1] in ok[k]]
+            if not ways:
+                break
+            idx = lane_index_of(current)
+            way = min(ways, key=lambda w: (abs(lane_index_of(w[-1]) - idx), len(w), w))
+            lanes.extend(way)
+            current = way[-1]
+        return tuple(lanes)
+
+    def _ways_from_internal(self, lane_id: str, next_edge: str) -> list[tuple[str, ...]]:
+        if edge_of(lane_id) == next_edge:
+            return [(lane_id,)]
+        return list(self.links(lane_id, next_edge))
+
+    def _within_length(self, edges: list[str], max_length_m: float) -> list[str]:
+        total = 0.0
+        for k, edge in enumerate(edges):
+            lanes = self.edge_lanes(edge)
+            if not lanes:
+                return edges[:k] if k else edges[:1]
+            total += self.lane_map.lanes[lanes[0]].length_m
+            if total >= max_length_m:
+                return edges[: k + 1]
+        return edges
+
+    def _reachable(self, edges: list[str]) -> list[set[str]]:
+        """Per edge, its lanes from which the chain goes on to the (possibly cut) end."""
+        n = len(edges)
+        ok: list[set[str]] = [set() for _ in range(n)]
+        if not n:
+            return ok
+        ok[n - 1] = set(self.edge_lanes(edges[n - 1]))
+        for k in range(n - 2, -1, -1):
+            ok[k] = {
+                lid
+                for lid in self.edge_lanes(edges[k])
+                if any(w[-1] in ok[k + 1] for w in self.links(lid, edges[k + 1]))
+            }
+            if not ok[k]:  # a lane change is needed on edge k + 1: cut the chain there
+                for j in range(k + 1, n):
+                    ok[j] = set()
+                ok[k] = set(self.edge_lanes(edges[k]))
+        return ok
+
+
+def _make_chain(lane_map: LaneMap, lane_ids: tuple[str, ...]) -> LaneChain:
+    pieces = [lane_map.lanes[lid].stations_xy_m for lid in lane_ids]
+    if not pieces:
+        return LaneChain((), np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64))
+    xy = np.vstack([pieces[0], *(p[1:] for p in pieces[1:])])
+    lane = np.concatenate(
+        [np.zeros(len(pieces[0]), dtype=np.int64)]
+        + [np.full(len(p) - 1, i, dtype=np.int64) for i, p in enumerate(pieces) if i > 0]
+    )
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-6])
+    xy = xy[keep]
+    return LaneChain(lane_ids, xy, arc_length(xy), lane[keep])
+
+
+def project_on_polyline(
+    polyline_m: FloatArray, stations_s_m: FloatArray, point_m: FloatArray
+) -> tuple[float, float]:
+    """Arc length and signed lateral offset (left > 0) of a point's nearest polyline point."""
+    if len(polyline_m) < 2:
+        return 0.0, 0.0
+    a, b = polyline_m[:-1], polyline_m[1:]
+    seg = b - a
+    seg_len2 = np.maximum(np.sum(seg * seg, axis=1), 1e-12)
+    u = np.clip(np.sum((point_m - a) * seg, axis=1) / seg_len2, 0.0, 1.0)
+    foot = a + seg * u[:, None]
+    dist = np.linalg.norm(point_m - foot, axis=1)
+    i = int(np.argmin(dist))
+    s = float(stations_s_m[i] + u[i] * np.sqrt(seg_len2[i]))
+    rel = point_m - foot[i]
+    cross = seg[i, 0] * rel[1] - seg[i, 1] * rel[0]
+    return s, float(np.sign(cross) * dist[i])

@@ -1,0 +1,221 @@
+"""SUMO for the closed loop: the API module, assertive drivers, and each episode's inputs.
+
+API: ``libsumo`` (SUMO in this process: no socket, several times faster) where it can be
+imported, else TraCI (``traci`` from the package or from ``SUMO_HOME/tools``, SUMO as a
+subprocess). Both have the same functions; libsumo runs one simulation per process, which is
+why episodes run one at a time per worker process.
+
+Episode inputs reuse :mod:`lonplan.datagen`: per episode ``i`` of a run with ``seed``, the
+seed ``scene_seed(seed, i)`` draws the network (``netgenerate``), the vehicle types and the
+traffic (``randomTrips.py``), exactly as the data generator does, so that every predictor
+of a comparison meets the same network and traffic. Only the drivers differ from the
+training data: :data:`ASSERTIVE` overrides the vehicle types' driver attributes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from lonplan.datagen.generate import scene_seed
+from lonplan.datagen.networks import NetworkKind, NetworkSpec, draw_network
+from lonplan.datagen.sumo_tools import (
+    python_tool_command,
+    run_sumo_command,
+    sumo_binary,
+    sumo_home,
+    sumo_tool,
+)
+from lonplan.datagen.traffic import (
+    LATERAL_RESOLUTION_M,
+    STEP_S,
+    TrafficSpec,
+    VehicleType,
+    draw_traffic,
+    random_trips_args,
+    vehicle_types,
+    write_vehicle_types,
+)
+from lonplan.errors import SimulationError
+
+
+def sumo_api() -> tuple[ModuleType, str]:
+    """The SUMO control API: ``(libsumo, "libsumo")`` if importable, else ``(traci, "traci")``.
+
+    Raises:
+        SimulationError: neither can be imported.
+    """
+    previous = os.environ.get("LIBSUMO_AS_TRACI")
+    # libsumo prints a pyarrow version note at import; the closed loop writes no parquet.
+    os.environ["LIBSUMO_AS_TRACI"] = "quiet"
+    try:
+        return importlib.import_module("libsumo"), "libsumo"
+    except ImportError:
+        pass
+    finally:
+        if previous is None:
+            os.environ.pop("LIBSUMO_AS_TRACI", None)
+        else:
+            os.environ["LIBSUMO_AS_TRACI"] = previous
+    try:
+        return importlib.import_module("traci"), "traci"
+    except ImportError:
+        tools = str(sumo_home() / "tools")
+        if tools not in sys.path:
+            sys.path.append(tools)
+        try:
+            return importlib.import_module("traci"), "traci"
+        except ImportError as exc:
+            raise SimulationError(
+                f"neither libsumo nor traci can be imported ({exc}); pip install libsumo"
+            ) from None
+
+
+@dataclass(frozen=True)
+class DriverProfile:
+    """How SUMO's drivers behave: vType attributes that override the data generator's.
+
+    Attributes:
+        name: profile name, recorded with the results.
+        attributes: (name, value) pairs set on every vehicle type.
+        accel_factor: the types' acceleration is multiplied by this.
+    """
+
+    name: str
+    attributes: tuple[tuple[str, str], ...] = ()
+    accel_factor: float = 1.0
+
+    def apply(self, types: list[VehicleType]) -> list[VehicleType]:
+        """The vehicle types with this profile's attributes and acceleration."""
+        out = []
+        for vtype in types:
+            extra = dict(vtype.extra)
+            extra.update(dict(self.attributes))
+            out.append(
+                dataclasses.replace(
+                    vtype,
+                    accel_mps2=vtype.accel_mps2 * self.accel_factor,
+                    extra=tuple(extra.items()),
+                )
+            )
+        return out
+
+
+ASSERTIVE = DriverProfile(
+    name="assertive",
+    attributes=(
+        ("tau", "0.6"),  # shorter time gaps than the data's 0.9 s
+        ("sigma", "0.5"),  # more driver imperfection
+        ("minGap", "1.5"),
+        ("impatience", "0.8"),  # waiting drivers soon accept gaps that force foes to brake
+        ("jmTimegapMinor", "0.5"),  # smaller gaps accepted from a minor road
+        ("jmIgnoreFoeProb", "0.15"),  # sometimes ignore a slow foe (<= jmIgnoreFoeSpeed)...
+        ("jmIgnoreFoeSpeed", "4.0"),  # ... that is at most this fast (m/s): pushing in
+        ("jmDriveAfterRedTime", "1.0"),  # run a red light up to 1 s after it turned red
+        ("jmDriveAfterYellowTime", "1.0"),
+        ("jmSigmaMinor", "0.5"),
+        ("lcAssertive", "3.0"),  # accept small gaps when changing lanes
+        ("lcCooperative", "0.3"),
+        ("lcImpatience", "1.0"),
+        ("lcSpeedGain", "2.0"),
+    ),
+    accel_factor=1.3,
+)
+"""Assertive drivers: short time gaps, impatience, pushing in at junctions, late reds."""
+
+DATAGEN = DriverProfile(name="datagen")
+"""The data generator's drivers (assertive but collision-free), unchanged."""
+
+PROFILES = {p.name: p for p in (ASSERTIVE, DATAGEN)}
+
+
+@dataclass(frozen=True)
+class EpisodeInputs:
+    """The SUMO inputs of one episode, built into a work folder.
+
+    Attributes:
+        episode_seed: ``scene_seed(seed, index)``.
+        network: the drawn network parameters.
+        traffic: the drawn traffic parameters.
+        types: the vehicle types, the driver profile applied.
+        net_path / routes_path: the SUMO network and routes.
+    """
+
+    episode_seed: int
+    network: NetworkSpec
+    traffic: TrafficSpec
+    types: tuple[VehicleType, ...]
+    net_path: Path
+    routes_path: Path
+
+
+def build_inputs(
+    seed: int,
+    index: int,
+    network: NetworkKind,
+    end_s: float,
+    profile: DriverProfile,
+    work: Path,
+) -> EpisodeInputs:
+    """Build episode ``index``'s network, vehicle types and routes into ``work``.
+
+    Raises:
+        SimulationError: a SUMO tool failed or wrote no routes.
+    """
+    episode_seed = scene_seed(seed, index)
+    rng = np.random.default_rng(episode_seed)
+    net_spec = draw_network(network, rng)
+    types = profile.apply(vehicle_types(rng))
+    traffic = draw_traffic(rng)
+    work.mkdir(parents=True, exist_ok=True)
+    net = work / "sumo.net.xml"
+    what = f"episode {index} (seed {seed})"
+    run_sumo_command(
+        [sumo_binary("netgenerate"), *net_spec.netgenerate_args(), "-o", net],
+        f"{what}: netgenerate",
+        work,
+    )
+    types_file = work / "vtypes.add.xml"
+    write_vehicle_types(types, types_file)
+    run_sumo_command(
+        [
+            *python_tool_command(sumo_tool("randomTrips.py")),
+            *random_trips_args(traffic, net, types_file, end_s),
+        ],
+        f"{what}: randomTrips.py",
+        work,
+    )
+    routes = work / "routes.rou.xml"
+    if not routes.is_file():
+        raise SimulationError(f"{what}: randomTrips.py wrote no routes")
+    return EpisodeInputs(episode_seed, net_spec, traffic, tuple(types), net, routes)
+
+
+def sumo_command(inputs: EpisodeInputs, end_s: float, collision_log: Path) -> list[str]:
+    """The ``sumo`` command line of an episode (sublane model, 0.1 s, collisions warned)."""
+    return [
+        str(sumo_binary("sumo")),
+        "-n", str(inputs.net_path),
+        "-r", str(inputs.routes_path),
+        "--seed", str(inputs.traffic.sumo_seed),
+        "--begin", "0",
+        "--end", f"{end_s + 1.0:.3f}",
+        "--step-length", f"{STEP_S}",
+        "--lateral-resolution", f"{LATERAL_RESOLUTION_M}",
+        "--time-to-teleport", "-1",
+        "--max-depart-delay", "30",
+        "--collision.action", "warn",
+        "--collision.check-junctions", "true",
+        "--collision.mingap-factor", "0",
+        "--collision-output", str(collision_log),
+        "--no-step-log", "true",
+        "--no-warnings", "true",
+        "--duration-log.disable", "true",
+    ]  # fmt: skip

@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from lonplan.errors import ConfigError
+from lonplan.sim.episode import SimConfig
+from lonplan.sim.metrics import EPISODE_KEYS, episode_metrics
+from tests.sim.conftest import short_config
+
+
+def test_config_checks():
+    with pytest.raises(ConfigError, match="predictor"):
+        SimConfig(predictor="nope")
+    with pytest.raises(ConfigError, match="multiple"):
+        SimConfig(duration_s=2.05)
+    with pytest.raises(ConfigError, match="network"):
+        SimConfig(network="ring")
+    assert SimConfig().plan_every_steps == 2  # 5 Hz
+    assert SimConfig(network="mixed").episode_id(4) == "spider-0-00004"
+
+
+def test_sumo_reference_episode(sumo_trace):
+    trace = sumo_trace
+    assert len(trace.time_s) == 21  # 2 s at 0.1 s, both ends
+    np.testing.assert_allclose(np.diff(trace.time_s), 0.1, atol=1e-6)
+    assert len(trace.cycles) == 10  # 5 Hz
+    assert all(c.has_trajectory for c in trace.cycles)
+    assert trace.progress_m[-1] > 0 and np.all(np.diff(trace.progress_m) >= 0)
+    assert trace.snapshots[0].ids[0] == trace.sdv_id
+    assert trace.timings_s["total"] > 0
+
+
+def test_controlled_episode_moves_the_sdv_where_asked(constant_speed_trace, sumo_trace):
+    trace = constant_speed_trace
+    assert trace.sdv_id == sumo_trace.sdv_id  # same seed, same traffic, same SDV
+    assert all(c.has_trajectory for c in trace.cycles)
+    assert all(m is not None for m in trace.motions)
+    # after the first step the SDV drives at the commanded 6 m/s, along its route
+    np.testing.assert_allclose(trace.sdv_speed_mps[2:], 6.0, atol=1e-6)
+    step = np.linalg.norm(np.diff(trace.sdv_xy_m, axis=0), axis=1)[2:]
+    np.testing.assert_allclose(step, 0.6, atol=0.05)
+    assert trace.progress_m[-1] == pytest.approx(np.sum(step) + 0.6 * 2, abs=1.5)
+    assert trace.on_drivable.all()
+
+
+def test_episode_metrics_keys_and_values(constant_speed_trace):
+    config = short_config(predictor="constant_speed")
+    m = episode_metrics(constant_speed_trace, config)
+    assert set(m) == set(EPISODE_KEYS)
+    assert m["steps"] == 21 and m["plan_cycles"] == 10
+    assert m["cycles_with_trajectory"] == 10
+    assert 0.0 <= m["comfort_step_share"] <= 1.0
+    assert 0.0 <= m["min_ttc_s"] <= config.ttc_horizon_s
+    assert m["distance_km"] > 0

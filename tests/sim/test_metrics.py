@@ -1,0 +1,61 @@
+import numpy as np
+import pytest
+
+from lonplan.cli import main
+from lonplan.sim.metrics import COMPARE_METRICS, aggregate, compare, compare_table, paired_bootstrap
+
+
+def _episode(i, collisions, km, progress, ttc=3.0):
+    return {
+        "episode_id": f"e{i}", "steps": 201, "at_fault_collisions": collisions,
+        "collisions": collisions, "distance_km": km, "progress_m": progress, "near_misses": 0,
+        "near_miss_steps": 0, "min_ttc_s": ttc, "comfort_step_share": 1.0, "comfortable": True,
+        "drivable_violation_steps": 0,
+        "plan_cycles": 100, "fallback_cycles": 1, "cycles_with_trajectory": 100,
+        "solve_time_s": [0.001, 0.002], "cycle_time_s": [0.1], "timings_s": {"total": 10.0},
+    }  # fmt: skip
+
+
+def test_ratio_of_sums_and_paired_differences():
+    a = {"x": np.array([1.0, 0.0, 2.0]), "y": np.array([1.0, 0.0, 2.0])}
+    d = {"x": np.array([1.0, 1.0, 2.0]), "y": np.array([1.0, 1.0, 2.0])}
+    values, diffs = paired_bootstrap(a, d, "x", num_resamples=200)
+    assert values["x"].value == pytest.approx(3.0 / 4.0)
+    assert diffs["y"].value == 0.0 and diffs["y"].low == 0.0 == diffs["y"].high  # paired
+
+
+def test_aggregate_pools_over_episodes():
+    agg = aggregate([_episode(0, 1, 0.2, 150.0), _episode(1, 0, 0.3, 250.0, 1.0)])
+    assert agg["at_fault_collisions_per_km"] == pytest.approx(2.0)
+    assert agg["progress_m_mean"] == 200.0 and agg["min_ttc_s_min"] == 1.0
+    assert agg["fallback_rate"] == 0.01 and agg["solve_time_s_p50"] == pytest.approx(0.0015)
+
+
+def test_compare_pairs_common_episodes_and_prints_a_table():
+    runs = {
+        "lon": [_episode(i, 0, 0.2, 200.0) for i in range(5)],
+        "cv": [_episode(i, int(i < 2), 0.2, 190.0) for i in range(6)],
+    }
+    result = compare(runs, baseline="cv", num_resamples=300)
+    assert result["episodes"] == [f"e{i}" for i in range(5)]
+    col = result["metrics"]["at-fault coll./km"]
+    assert col["values"]["cv"]["value"] == pytest.approx(2.0)
+    assert col["differences"]["lon"]["value"] == pytest.approx(-2.0)
+    table = compare_table(result)
+    assert "lon" in table and "cv" in table
+    assert all(m.name in table for m in COMPARE_METRICS)
+
+
+def test_cli_compare(tmp_path, capsys):
+    import json
+
+    for name, coll in (("lon", 0), ("cv", 1)):
+        folder = tmp_path / name / "episodes"
+        folder.mkdir(parents=True)
+        (tmp_path / name / "run.json").write_text(json.dumps({"settings": {"predictor": name}}))
+        for i in range(3):
+            (folder / f"e{i}.json").write_text(json.dumps(_episode(i, coll, 0.2, 100.0)))
+    assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 0
+    out = capsys.readouterr().out
+    assert "3 paired episodes" in out and "baseline lon" in out
+    assert main(["simulate", "--episodes", "1"]) == 2  # no --out: a user error

@@ -1,0 +1,66 @@
+import numpy as np
+
+from lonplan.sim.routes import RouteLanes, edge_of, lane_index_of, project_on_polyline
+
+
+def test_lane_id_parts():
+    assert edge_of("A0B0_1") == "A0B0" and lane_index_of("A0B0_1") == 1
+    assert edge_of(":B0_3_0") == ":B0_3" and lane_index_of(":B0_3_0") == 0
+
+
+def test_chain_follows_successors_along_a_route(grid_inputs):
+    import sumolib
+
+    inputs, lane_map = grid_inputs
+    routes = RouteLanes(lane_map)
+    net = sumolib.net.readNet(str(inputs.net_path))
+    # a route of three straight or turning edges found by sumolib's router
+    edges = [e for e in net.getEdges() if not e.getID().startswith(":")]
+    found = 0
+    for a in edges[:20]:
+        for b in edges[-20:]:
+            path, _ = net.getShortestPath(a, b)
+            if path is None or len(path) < 3:
+                continue
+            ids = [e.getID() for e in path]
+            lane = routes.edge_lanes(ids[0])[0]
+            chain = routes.chain(ids, 0, lane, back_m=0.0)
+            assert edge_of(chain.lane_ids[0]) == ids[0], ids  # maybe another lane (a lane change)
+            back = routes.chain(ids, 0, lane)  # reaches back over predecessors
+            assert back.lane_ids[-len(chain.lane_ids) :] == chain.lane_ids
+            assert back.length_m >= chain.length_m
+            for x, y in zip(chain.lane_ids, chain.lane_ids[1:], strict=False):
+                assert y in lane_map.lanes[x].successors
+            normal = [edge_of(lid) for lid in chain.lane_ids if not lid.startswith(":")]
+            assert normal == ids[: len(normal)]  # the route's edges, in order, a prefix
+            assert (
+                len(chain.stations_s_m) == len(chain.centerline_m) == len(chain.station_lane_index)
+            )
+            assert np.all(np.diff(chain.stations_s_m) > 0)
+            found += 1
+    assert found > 5
+
+
+def test_chain_is_cut_by_length(grid_inputs):
+    import sumolib
+
+    inputs, lane_map = grid_inputs
+    routes = RouteLanes(lane_map)
+    net = sumolib.net.readNet(str(inputs.net_path))
+    edges = [e for e in net.getEdges() if not e.getID().startswith(":")]
+    paths = (net.getShortestPath(a, b)[0] for a in edges for b in edges[::-1])
+    ids = [e.getID() for e in next(p for p in paths if p is not None and len(p) >= 4)]
+    lane = routes.edge_lanes(ids[0])[0]
+    full = routes.chain(ids, 0, lane, back_m=0.0)
+    short = routes.chain(ids, 0, lane, max_length_m=1.0, back_m=0.0)
+    assert 0 < short.length_m < full.length_m
+    assert {edge_of(lid) for lid in short.lane_ids} == {ids[0]}
+
+
+def test_projection_on_a_polyline():
+    line = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    st = np.array([0.0, 10.0, 20.0])
+    s, off = project_on_polyline(line, st, np.array([4.0, 1.0]))
+    assert (s, off) == (4.0, 1.0)
+    s, off = project_on_polyline(line, st, np.array([11.0, 5.0]))
+    assert (s, off) == (15.0, -1.0)

@@ -1,0 +1,65 @@
+import json
+
+import pytest
+
+from lonplan.errors import ConfigError
+from lonplan.sim import runner
+from lonplan.sim.metrics import AGGREGATE_KEYS, EPISODE_KEYS
+from lonplan.sim.runner import METRICS_FILE, parse_shard, simulate
+from tests.sim.conftest import short_config
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "sumo"
+    summary = simulate(out, short_config(predictor="sumo"), 2, progress=False)
+    assert len(summary.ran) == 2 and not summary.failed
+    return out
+
+
+def test_metrics_json_has_every_key(run_dir):
+    metrics = json.loads((run_dir / METRICS_FILE).read_text())
+    assert metrics["format"] == "lonplan_closed_loop"
+    assert set(metrics["aggregate"]) == set(AGGREGATE_KEYS)
+    assert metrics["aggregate"]["episodes"] == 2
+    assert len(metrics["episodes"]) == 2
+    for e in metrics["episodes"]:
+        assert set(EPISODE_KEYS) <= set(e)
+    assert (run_dir / "strip_grid-3-00000.png").stat().st_size > 1000
+
+
+def test_rerun_skips_finished_episodes(run_dir, monkeypatch):
+    def boom(*args, **kwargs):
+        raise AssertionError("a finished episode was run again")
+
+    monkeypatch.setattr(runner, "run_episode", boom)
+    summary = simulate(run_dir, short_config(predictor="sumo"), 2, progress=False)
+    assert summary.ran == () and len(summary.skipped) == 2
+
+
+def test_other_settings_are_refused(run_dir):
+    with pytest.raises(ConfigError, match="other settings"):
+        simulate(run_dir, short_config(predictor="sumo", seed=4), 2, progress=False)
+
+
+def test_a_failed_episode_is_recorded_and_retried(tmp_path, monkeypatch):
+    def boom(*args, **kwargs):
+        raise RuntimeError("sumo exploded")
+
+    monkeypatch.setattr(runner, "run_episode", boom)
+    config = short_config(predictor="sumo")
+    summary = simulate(tmp_path, config, 3, shard=(1, 2), progress=False)
+    assert (
+        list(summary.failed) == ["grid-3-00001"]
+        and "sumo exploded" in summary.failed["grid-3-00001"]
+    )
+    assert (tmp_path / "episodes" / "grid-3-00001.error.txt").is_file()
+    metrics = json.loads((tmp_path / METRICS_FILE).read_text())
+    assert metrics["failed"] == ["grid-3-00001"] and metrics["episodes"] == []
+
+
+def test_parse_shard():
+    assert parse_shard("1/4") == (1, 4)
+    for bad in ("4/4", "a/b", "1"):
+        with pytest.raises(ConfigError):
+            parse_shard(bad)

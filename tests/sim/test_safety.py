@@ -1,0 +1,89 @@
+import math
+
+import numpy as np
+import pytest
+
+from lonplan.geometry import arc_length
+from lonplan.sim.routes import LaneChain
+from lonplan.sim.safety import (
+    CollisionType,
+    classify_collision,
+    front_bumper_touches,
+    is_behind_rear_axle,
+    sdv_ttc,
+)
+
+
+@pytest.mark.parametrize(
+    ("sdv_v", "other_v", "behind", "front", "straddle", "kind", "fault"),
+    [
+        (0.0, 5.0, False, True, False, CollisionType.STOPPED_EGO, False),
+        (5.0, 0.0, False, True, False, CollisionType.STOPPED_TRACK, True),
+        (5.0, 8.0, True, False, False, CollisionType.ACTIVE_REAR, False),
+        (5.0, 3.0, False, True, False, CollisionType.ACTIVE_FRONT, True),
+        (5.0, 3.0, False, False, False, CollisionType.ACTIVE_LATERAL, False),
+        (5.0, 3.0, False, False, True, CollisionType.ACTIVE_LATERAL, True),
+    ],
+    ids=["stopped_ego", "stopped_track", "rear_ended", "front", "lateral", "lateral_straddling"],
+)
+def test_at_fault_rule(sdv_v, other_v, behind, front, straddle, kind, fault):
+    assert classify_collision(sdv_v, other_v, behind, front, straddle) == (kind, fault)
+
+
+def test_front_bumper_and_behind_geometry():
+    ego = np.zeros(2)
+    # a car just ahead, overlapping the SDV's front; one overlapping its rear
+    ahead = np.array([4.3, 0.0])
+    rear = np.array([-4.3, 0.0])
+    assert front_bumper_touches(ego, 0.0, 4.5, 1.8, ahead, 0.0, 4.5, 1.8)
+    assert not front_bumper_touches(ego, 0.0, 4.5, 1.8, rear, 0.0, 4.5, 1.8)
+    np.testing.assert_array_equal(
+        is_behind_rear_axle(ego, 0.0, 4.5, np.stack([ahead, rear, [0.0, 2.0]])),
+        [False, True, False],
+    )
+
+
+def _straight_chain(length=200.0):
+    xy = np.stack([np.arange(0, length + 1.0), np.zeros(int(length) + 1)], axis=1)
+    return LaneChain(("a",), xy, arc_length(xy), np.zeros(len(xy), dtype=np.int64))
+
+
+def test_sdv_ttc_follows_the_route_and_skips_cars_behind_or_a_stopped_sdv():
+    chain = _straight_chain()
+    others = np.array([[30.0, 0.0], [-20.0, 0.0]])
+    args = (
+        others,
+        np.zeros(2),
+        np.array([[-8.0, 0.0], [15.0, 0.0]]),
+        np.full(2, 4.5),
+        np.full(2, 1.8),
+    )
+    ttc = sdv_ttc(chain, np.zeros(2), 0.0, 10.0, 4.5, 1.8, *args)
+    assert ttc[0] == pytest.approx(25.5 / 18.0, abs=2e-3)
+    assert math.isinf(ttc[1])  # the fast car behind is not the SDV's near miss
+    assert np.isinf(sdv_ttc(chain, np.zeros(2), 0.0, 0.0, 4.5, 1.8, *args)).all()
+
+
+def test_sdv_ttc_along_a_turning_route():
+    # the route turns left 90 degrees after 20 m; a car waits 10 m up the new road
+    s = np.arange(0, 21.0)
+    turn = np.stack(
+        [
+            20 + 10 * np.sin(np.linspace(0, np.pi / 2, 16)),
+            10 - 10 * np.cos(np.linspace(0, np.pi / 2, 16)),
+        ],
+        1,
+    )
+    up = np.stack([np.full(30, 30.0), 10 + np.arange(1, 31.0)], 1)
+    xy = np.vstack([np.stack([s, 0 * s], 1), turn[1:], up])
+    chain = LaneChain(("a",), xy, arc_length(xy), np.zeros(len(xy), dtype=np.int64))
+    car = (
+        np.array([[30.0, 22.0]]),
+        np.array([np.pi / 2]),
+        np.zeros((1, 2)),
+        np.array([4.5]),
+        np.array([1.8]),
+    )
+    along = sdv_ttc(chain, np.zeros(2), 0.0, 10.0, 4.5, 1.8, *car, horizon_s=6.0)
+    straight = sdv_ttc(None, np.zeros(2), 0.0, 10.0, 4.5, 1.8, *car, horizon_s=6.0)
+    assert np.isfinite(along[0]) and math.isinf(straight[0])
