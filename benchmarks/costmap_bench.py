@@ -154,18 +154,21 @@ def ref_costmap_layers(
             assert geom.centers_m is not None and geom.headings_rad is not None
             assert geom.bin_edges is not None
             n = len(geom.centers_m)
+            weights = geom.sample_weights
             for s in range(n):
+                weight = 1.0 / n if weights is None else float(weights[s])
                 c, hd = geom.centers_m[s], geom.headings_rad[s]
-                occ[_cells(tree, ref_swept_geometry(c, hd, geom.length_m, geom.width_m))] += 1
+                swept = ref_swept_geometry(c, hd, geom.length_m, geom.width_m)
+                occ[_cells(tree, swept)] += weight
                 for bin_ in range(b):
                     lo, hi = int(geom.bin_edges[bin_]), int(geom.bin_edges[bin_ + 1])
                     swept = ref_swept_geometry(
                         c[lo : hi + 1], hd[lo : hi + 1], geom.length_m, geom.width_m
                     )
-                    by_time[bin_, _cells(tree, swept)] += 1
-            occ /= n
-            by_time /= n
-            mixture_s += time.perf_counter() - start
+                    by_time[bin_, _cells(tree, swept)] += weight
+            occ, by_time = np.minimum(occ, 1.0), np.minimum(by_time, 1.0)
+            if weights is None:
+                mixture_s += time.perf_counter() - start
         free *= 1.0 - occ
         free_by_time *= 1.0 - by_time
     road = [lane.polygon() for lane in scene.map.lanes.values()]

@@ -24,8 +24,8 @@ Each actor's layers. Path occupancy (LON):
   actor's probability, so this layer can be lower than ``occupancy``.
 
 Trajectory mixtures (MTP, UKF, constant velocity), and every actor the chosen predictor does
-not serve (pedestrians, cyclists, static objects and vehicles without candidate paths under
-LON): Monte Carlo over ``mc_samples`` sampled trajectories
+not serve (pedestrians, cyclists and vehicles without candidate paths under LON, see below):
+Monte Carlo over ``mc_samples`` sampled trajectories
 (:func:`lonplan.grid.sample_trajectories`; one generator per actor seeded by ``seed`` and the
 actor id, so that results repeat). ``occupancy`` is the share of samples whose swept
 footprint over the horizon touches the cell (as :func:`lonplan.grid.mixture_occupancy`), and
@@ -36,11 +36,17 @@ multiples of it and to the bin edges), not at every step of the mixture: the hul
 footprints 0.5 s apart covers the motion between them up to a sliver on tight curves
 (7 cm at 8 m/s and 0.3 rad/s).
 
-Actors the chosen predictor leaves out go to the UKF (:class:`UKFPredictor`); those the UKF
-cannot filter (fewer than ``min_history_steps`` observations) to constant velocity (in a
-scene of a single step, where neither baseline has a step to predict at, the current
-velocity is held at 0.1 s steps with zero covariance). ``served_by`` says which predictor
-served each actor.
+A mixture whose covariances are all zero (constant velocity with ``sigma_growth_mps = 0``,
+the recorded truth, held actors) has no spread to sample: each mode is swept once and
+weighted by its probability, the limit the Monte Carlo share tends to.
+
+Actors the chosen predictor leaves out: static objects (``ActorKind.STATIC``: cones,
+barriers, parked-object boxes) stay where they are (served by ``"static"``: the open-loop
+UKF would spread a box that never moves over tens of metres); the others go to the UKF
+(:class:`UKFPredictor`), and those it cannot filter (fewer than ``min_history_steps``
+observations) to constant velocity (in a scene of a single step, where neither baseline has
+a step to predict at, the current velocity is held at 0.1 s steps with zero covariance).
+``served_by`` says which predictor served each actor.
 
 Trajectories (``CostMap.trajectories``): for path occupancy the timed most likely paths
 (with their early and late profiles); for mixtures one :class:`TimedTrajectory` per mode:
@@ -108,7 +114,7 @@ from lonplan.predictors.registry import (
     UKFPredictor,
     as_predictor,
 )
-from lonplan.scene import Scene
+from lonplan.scene import ActorKind, Scene
 from lonplan.search import most_likely_paths
 from lonplan.timing import TimedTrajectory
 
@@ -500,7 +506,7 @@ def _predict(
             chain.append(UKFPredictor())
         if first.name != "cv":
             chain.append(ConstantVelocityPredictor())
-    for pred in chain:
+    for i, pred in enumerate(chain):
         missing = [a for a in ids if a not in predictions]
         if not missing:
             break
@@ -508,24 +514,30 @@ def _predict(
             if actor_id in missing:
                 predictions[actor_id] = p
                 served_by[actor_id] = pred.name
+        if i == 0:  # static objects the chosen predictor leaves out stay where they are
+            for actor_id in missing:
+                if actor_id not in predictions and scene.track(actor_id).kind is ActorKind.STATIC:
+                    predictions[actor_id] = _held(scene, actor_id, t, horizon_s, moving=False)
+                    served_by[actor_id] = "static"
     for actor_id in ids:  # only in a single-step scene: its current velocity, held
         if actor_id not in predictions:
-            predictions[actor_id] = _held_velocity(scene, actor_id, t, horizon_s)
+            predictions[actor_id] = _held(scene, actor_id, t, horizon_s, moving=True)
             served_by[actor_id] = "cv"
     return predictions, served_by
 
 
-def _held_velocity(scene: Scene, actor_id: str, t: int, horizon_s: float) -> TrajectoryMixture:
-    """A zero-covariance constant-velocity mixture at ``TRAJECTORY_DT_S`` steps."""
+def _held(scene: Scene, actor_id: str, t: int, horizon_s: float, moving: bool) -> TrajectoryMixture:
+    """A zero-covariance mixture at ``TRAJECTORY_DT_S`` steps: the current velocity or none."""
     track = scene.track(actor_id)
     n = max(1, round(horizon_s / TRAJECTORY_DT_S))
     times = np.arange(1, n + 1, dtype=np.float64) * TRAJECTORY_DT_S
     xy = track.xy_m[t]
+    velocity = track.velocity_mps[t] if moving else np.zeros(2)
     return TrajectoryMixture(
         actor_id=actor_id,
         t_index=t,
         times_s=times,
-        mean_m=(xy + times[:, None] * track.velocity_mps[t])[None],
+        mean_m=(xy + times[:, None] * velocity)[None],
         cov_m2=np.zeros((1, n, 2, 2)),
         mode_prob=np.ones(1),
         start_xy_m=xy.copy(),
@@ -565,8 +577,9 @@ class _Geometry:
     Path occupancy: ``occupancy`` (the prediction), ``box_m`` (4, 2) current footprint,
     ``bin_centers_m`` (J B, Q, 2) / ``bin_headings_rad`` (J B, Q) the footprints swept in each
     bin by each of J paths, ``weights`` (J,). Mixtures: ``centers_m`` (N, T+1, 2),
-    ``headings_rad`` (N, T'+1) samples at the swept steps and ``bin_edges`` (B+1,) the step
-    nearest to each bin edge.
+    ``headings_rad`` (N, T'+1) samples at the swept steps, ``bin_edges`` (B+1,) the step
+    nearest to each bin edge, and ``sample_weights`` (N,) (None: 1/N each; deterministic
+    mixtures have one trajectory per mode, weighted by its probability).
     """
 
     lo_m: FloatArray
@@ -585,6 +598,7 @@ class _Geometry:
     centers_m: FloatArray | None = None
     headings_rad: FloatArray | None = None
     bin_edges: npt.NDArray[np.int64] | None = None
+    sample_weights: FloatArray | None = None
 
 
 def _geometry(
@@ -700,7 +714,16 @@ def _mixture_geometry(
     mix: TrajectoryMixture, edges: FloatArray, mc_samples: int, rng: np.random.Generator
 ) -> _Geometry:
     horizon = float(edges[-1])
-    centers, headings = sample_trajectories(mix, horizon, mc_samples, rng)
+    weights = None
+    if np.any(mix.cov_m2):
+        centers, headings = sample_trajectories(mix, horizon, mc_samples, rng)
+    else:  # deterministic modes: each mode once, weighted by its probability (exact)
+        modes = [
+            sample_trajectories(_one_mode(mix, m), horizon, 1, rng) for m in range(mix.num_modes)
+        ]
+        centers = np.concatenate([c for c, _ in modes])
+        headings = np.concatenate([h for _, h in modes])
+        weights = np.asarray(mix.mode_prob, dtype=np.float64)
     times = np.concatenate([[0.0], mix.times_s[mix.times_s <= horizon + _TIME_EPS_S]])
     steps = _mc_steps(times, edges)
     centers, headings, times = centers[:, steps], headings[:, steps], times[steps]
@@ -718,6 +741,16 @@ def _mixture_geometry(
         centers_m=centers,
         headings_rad=headings,
         bin_edges=_nearest(times, edges),
+        sample_weights=weights,
+    )
+
+
+def _one_mode(mix: TrajectoryMixture, m: int) -> TrajectoryMixture:
+    return dataclasses.replace(
+        mix,
+        mean_m=mix.mean_m[m : m + 1],
+        cov_m2=mix.cov_m2[m : m + 1],
+        mode_prob=np.ones(1),
     )
 
 
@@ -771,9 +804,18 @@ def _mixture_layers(geom: _Geometry, spec: GridSpec) -> tuple[FloatArray, FloatA
     """(H, W) and (B, H, W) shares of the Monte Carlo samples, from one rasterization."""
     assert geom.centers_m is not None and geom.headings_rad is not None
     assert geom.bin_edges is not None
-    return swept_footprint_share_by_span(
-        spec, geom.centers_m, geom.headings_rad, geom.length_m, geom.width_m, geom.bin_edges
-    )
+    c, hd, size = geom.centers_m, geom.headings_rad, (geom.length_m, geom.width_m)
+    if geom.sample_weights is None:
+        return swept_footprint_share_by_span(spec, c, hd, *size, geom.bin_edges)
+    occ = np.zeros(spec.shape)
+    by_time = np.zeros((geom.num_bins, *spec.shape))
+    for n, weight in enumerate(geom.sample_weights.tolist()):  # the M <= few modes
+        o, b = swept_footprint_share_by_span(
+            spec, c[n : n + 1], hd[n : n + 1], *size, geom.bin_edges
+        )
+        occ += weight * o
+        by_time += weight * b
+    return np.minimum(occ, 1.0), np.minimum(by_time, 1.0)
 
 
 def _window(

@@ -386,3 +386,19 @@ def test_a_single_step_scene_holds_velocities(road_scene):
     assert cm.served_by == {"ahead": "lon", "left": "lon", "walker": "cv"}
     (traj,) = cm.trajectories["walker"]
     np.testing.assert_allclose(traj.xy_m[-1], [70.0, 12.0 - 1.2 * 9.0], atol=1e-6)
+
+
+def test_static_objects_stay_and_deterministic_mixtures_are_exact(road_scene):
+    cone = _straight_track("cone", 90.0, 3.6, 0.0, ActorKind.STATIC, size=(1.0, 1.0))
+    scene = dataclasses.replace(road_scene, tracks={**road_scene.tracks, "cone": cone})
+    cm = costmap(scene, spec=SPEC, mc_samples=20)
+    assert cm.served_by["cone"] == "static"
+    here = np.array([[90.0, 3.6]])
+    assert cm.sample(here)[0] == 1.0
+    assert (cm.sample(here, "occupancy_by_time") == 1.0).all()
+    # Not spread around: 3 m on, nothing in the first second (the car on L is 28 m behind).
+    assert cm.sample(np.array([[93.0, 3.6]]), "occupancy_by_time", time_s=0.5)[0] == 0.0
+    # Zero covariance: one sweep per mode, so the layers hold exactly 0 or 1.
+    exact = costmap(scene, spec=SPEC, predictor=ConstantVelocityPredictor(0.0))
+    assert set(np.unique(exact.occupancy)) == {0.0, 1.0}
+    assert set(np.unique(exact.occupancy_by_time)) == {0.0, 1.0}
