@@ -348,7 +348,9 @@ def train(
     world = _Dist()
     torch.manual_seed(seed)
     if world.device.type == "cpu":
-        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world.world_size))
+        # An explicit OMP_NUM_THREADS wins (a shared machine); else the cores split over ranks.
+        threads = int(os.environ.get("OMP_NUM_THREADS", "0") or 0)
+        torch.set_num_threads(threads or max(1, (os.cpu_count() or 1) // world.world_size))
 
     start_step = 0
     payload: dict[str, Any] | None = None
