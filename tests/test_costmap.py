@@ -402,3 +402,26 @@ def test_static_objects_stay_and_deterministic_mixtures_are_exact(road_scene):
     exact = costmap(scene, spec=SPEC, predictor=ConstantVelocityPredictor(0.0))
     assert set(np.unique(exact.occupancy)) == {0.0, 1.0}
     assert set(np.unique(exact.occupancy_by_time)) == {0.0, 1.0}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_scenes_keep_the_invariants(seed):
+    rng = np.random.default_rng(seed)
+    kinds = [ActorKind.VEHICLE, ActorKind.PEDESTRIAN, ActorKind.CYCLIST, ActorKind.STATIC]
+    tracks = [_straight_track("sdv", 50.0, 0.0, 10.0)]
+    for i in range(int(rng.integers(2, 6))):
+        kind = kinds[int(rng.integers(len(kinds)))]
+        speed = 0.0 if kind is ActorKind.STATIC else float(rng.uniform(0, 12))
+        x, y = float(rng.uniform(20, 100)), float(rng.uniform(-4, 8))
+        tracks.append(_straight_track(f"a{i}", x, y, speed, kind, vy=float(rng.normal(0, 1))))
+    scene = dataclasses.replace(scene_with(two_lane_road(), tracks), sdv_id="sdv")
+    cm = costmap(scene, spec=SPEC, predictor="ukf", mc_samples=20, seed=seed)
+    occ, by_time = cm.occupancy, cm.occupancy_by_time
+    assert occ.min() >= 0 and occ.max() <= 1 and by_time.min() >= 0 and by_time.max() <= 1
+    # Mixtures only: a bin's sweep is part of the whole sweep.
+    assert (by_time <= occ + 1e-12).all()
+    # Every actor now stands where it is recorded, with certainty, in the first bin too.
+    for actor_id in cm.served_by:
+        here = scene.track(actor_id).xy_m[T_NOW][None]
+        assert cm.sample(here)[0] == pytest.approx(1.0)
+        assert cm.sample(here, "occupancy_by_time", time_s=0.0)[0] == pytest.approx(1.0)
