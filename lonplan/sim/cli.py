@@ -29,6 +29,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         predictor=args.predictor,
         seed=args.seed,
         warmup_s=args.warmup_s,
+        traffic_factor=args.traffic_factor,
         duration_s=args.duration_s,
         drivers=args.drivers,
         plan_preset=args.plan_preset,
@@ -125,7 +126,10 @@ def register(sub: Any) -> None:
     sim.add_argument("--shard", default="0/1", help="I/N: episodes I, I+N, ... (0-based)")
     sim.add_argument("--workers", type=int, default=1, help="episodes in parallel (processes)")
     sim.add_argument("--duration-s", type=float, default=20.0, help="driven seconds")
-    sim.add_argument("--warmup-s", type=float, default=90.0, help="SUMO-only seconds first")
+    sim.add_argument("--warmup-s", type=float, default=120.0, help="SUMO-only seconds first")
+    sim.add_argument(
+        "--traffic-factor", type=float, default=1.0, help="x the data's insertion density"
+    )
     sim.add_argument("--drivers", choices=["assertive", "datagen"], default="assertive")
     sim.add_argument("--plan-preset", default="default", help="planner preset")
     sim.add_argument("--no-strip", action="store_true", help="skip the image strip")

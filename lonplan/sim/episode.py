@@ -77,11 +77,15 @@ class SimConfig:
             ``sumo`` (SUMO drives the SDV).
         seed: run seed; episode ``i`` uses ``scene_seed(seed, i)``.
         warmup_s: SUMO-only seconds before the SDV is chosen.
+        traffic_factor: multiplies the data generator's drawn insertion density.
         history_s: seconds of history buffered before the driver takes over.
         duration_s: seconds driven by the driver.
         plan_period_s: time between planning cycles (a multiple of 0.1 s).
         horizon_s: prediction horizon of the cost map.
-        radius_m: vehicles within this distance of the SDV are seen (scene and checks).
+        radius_m: vehicles within this distance of the SDV are read (and checked).
+        scene_radius_m: vehicles within this distance of the SDV are in the planner's
+            scene (predicted); a throughput choice: at 5 Hz a vehicle enters it over a
+            second before it can reach the SDV.
         min_route_m: the SDV needs this much route left when chosen.
         route_lookahead_m: length of the route lanes handed to the planner.
         drivers: SUMO driver profile (``assertive`` or ``datagen``).
@@ -97,12 +101,14 @@ class SimConfig:
     network: str = "spider"
     predictor: str = "sumo"
     seed: int = 0
-    warmup_s: float = 90.0
+    warmup_s: float = 120.0
+    traffic_factor: float = 1.0
     history_s: float = 3.0
     duration_s: float = 20.0
     plan_period_s: float = 0.2
     horizon_s: float = 9.0
-    radius_m: float = 100.0
+    radius_m: float = 80.0
+    scene_radius_m: float = 60.0
     min_route_m: float = 200.0
     route_lookahead_m: float = 250.0
     drivers: str = "assertive"
@@ -129,6 +135,8 @@ class SimConfig:
                 raise ConfigError(f"{name} must be a multiple of {STEP_S} s and >= 0, got {value}")
         if self.plan_period_s <= 0 or self.duration_s <= 0:
             raise ConfigError("plan_period_s and duration_s must be > 0")
+        if not (np.isfinite(self.traffic_factor) and self.traffic_factor > 0):
+            raise ConfigError(f"traffic_factor must be > 0, got {self.traffic_factor}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
             raise ConfigError(f"seed must be an integer in [0, 2**32), got {self.seed!r}")
 
@@ -152,6 +160,7 @@ class SimConfig:
             "network": self.network,
             "seed": self.seed,
             "warmup_s": self.warmup_s,
+            "traffic_factor": self.traffic_factor,
             "history_s": self.history_s,
             "duration_s": self.duration_s,
             "drivers": self.drivers,
@@ -166,6 +175,7 @@ class SimConfig:
             plan_period_s=self.plan_period_s,
             horizon_s=self.horizon_s,
             radius_m=self.radius_m,
+            scene_radius_m=self.scene_radius_m,
             route_lookahead_m=self.route_lookahead_m,
             plan_preset=self.plan_preset,
             costmap_size_m=self.costmap_size_m,
@@ -295,7 +305,9 @@ def _run(
     kind = network_for_scene(config.network, index)
     settle_s = config.warmup_s + _SDV_RETRIES * _SDV_RETRY_STEPS * STEP_S
     end_s = settle_s + config.history_s + config.duration_s + 1.0
-    inputs = build_inputs(config.seed, index, kind, end_s, PROFILES[config.drivers], work)
+    inputs = build_inputs(
+        config.seed, index, kind, end_s, PROFILES[config.drivers], work, config.traffic_factor
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MapWarning)
         lane_map = read_sumo_net(inputs.net_path, map_id=episode_id)
@@ -405,7 +417,7 @@ def _drive(
             route = world.lane_chain(
                 sdv_id, snap.lane_ids[0], int(snap.route_index[0]), config.route_lookahead_m
             )
-            scene = history.scene(episode_id, world.lane_map, kinds)
+            scene = history.scene(episode_id, world.lane_map, kinds, config.scene_radius_m)
             planned, record = driver.plan(scene, route, world, now, config.horizon_s)
             if driver.controls and planned is None:
                 planned = braking_motion(center, heading, speed, config.horizon_s)

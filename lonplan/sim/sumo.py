@@ -163,8 +163,12 @@ def build_inputs(
     end_s: float,
     profile: DriverProfile,
     work: Path,
+    traffic_factor: float = 1.0,
 ) -> EpisodeInputs:
     """Build episode ``index``'s network, vehicle types and routes into ``work``.
+
+    ``traffic_factor`` multiplies the drawn insertion density (vehicles per hour and km of
+    lane); the draws themselves are the data generator's.
 
     Raises:
         SimulationError: a SUMO tool failed or wrote no routes.
@@ -174,6 +178,9 @@ def build_inputs(
     net_spec = draw_network(network, rng)
     types = profile.apply(vehicle_types(rng))
     traffic = draw_traffic(rng)
+    traffic = dataclasses.replace(
+        traffic, insertion_density=traffic.insertion_density * float(traffic_factor)
+    )
     work.mkdir(parents=True, exist_ok=True)
     net = work / "sumo.net.xml"
     what = f"episode {index} (seed {seed})"

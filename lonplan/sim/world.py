@@ -180,22 +180,33 @@ class SumoWorld:
         """Whether the SDV is still in the simulation (it leaves at its route's end)."""
         return self.sdv_id is not None and self.sdv_id in self.api.vehicle.getIDList()
 
-    def choose_sdv(self, min_route_m: float, lookahead_m: float = 300.0) -> str | None:
+    def choose_sdv(
+        self, min_route_m: float, lookahead_m: float = 300.0, min_speed_mps: float = 3.0
+    ) -> str | None:
         """Pick the SDV among the passenger cars on a normal lane; None if none qualifies.
 
-        A candidate must have at least ``min_route_m`` of route left (lane chain from its
-        lane); the SDV is the candidate whose next ``lookahead_m`` cross the most junctions,
-        then the longest remaining route, then the smallest id: junction-heavy, and the
-        same car for every predictor of a comparison (nothing is controlled yet).
+        A candidate drives at ``min_speed_mps`` or more (not queued in a jam) and has at
+        least ``min_route_m`` of route left (lane chain from its lane). The SDV is the
+        candidate with the best score: the junctions its next ``lookahead_m`` cross plus a
+        third of the vehicles within 50 m of it, at most 6 counted (junction-heavy and in
+        traffic, not alone at the network's fringe); ties go to the longest remaining route,
+        then the smallest id. Nothing is controlled yet, so every predictor of a
+        comparison gets the same SDV.
         """
         veh = self.api.vehicle
+        ids = sorted(veh.getIDList())
+        if not ids:
+            return None
+        xy = np.array([veh.getPosition(v) for v in ids], dtype=np.float64).reshape(-1, 2)
         best: tuple[float, float, str] | None = None
-        for vid in sorted(veh.getIDList()):
+        for n, vid in enumerate(ids):
             vtype = self.types.get(veh.getTypeID(vid))
             if vtype is None or vtype.vclass != "passenger":
                 continue
             lane = veh.getLaneID(vid)
             if lane not in self.lane_map.lanes or self.lane_map.lanes[lane].is_intersection:
+                continue
+            if veh.getSpeed(vid) < min_speed_mps:
                 continue
             chain = self.routes.chain(veh.getRoute(vid), veh.getRouteIndex(vid), lane)
             if not chain.lane_ids:
@@ -205,7 +216,8 @@ class SumoWorld:
             if remaining < min_route_m:
                 continue
             junctions = _junctions_within(self.lane_map, chain, s0, lookahead_m)
-            key = (-junctions, -round(remaining, 3), vid)
+            near = min(6, int((np.linalg.norm(xy - xy[n], axis=1) < 50.0).sum()) - 1)
+            key = (-round(junctions + near / 3.0, 6), -round(remaining, 3), vid)
             if best is None or key < best:
                 best = key
         return best[2] if best is not None else None
@@ -363,17 +375,25 @@ class HistoryBuffer:
         """The newest snapshot."""
         return self._snaps[-1]
 
-    def scene(self, scene_id: str, lane_map: LaneMap, kinds: Mapping[str, ActorKind]) -> Scene:
+    def scene(
+        self,
+        scene_id: str,
+        lane_map: LaneMap,
+        kinds: Mapping[str, ActorKind],
+        radius_m: float = float("inf"),
+    ) -> Scene:
         """A scene of the buffered steps; its last step is the newest snapshot.
 
         Args:
             scene_id: the scene's name.
             lane_map: the network's map.
             kinds: vehicle type id -> actor kind.
+            radius_m: only the vehicles within this distance of the SDV now are tracks.
 
         Returns:
             The scene, time 0 at the oldest buffered step, the SDV's SUMO id as ``sdv_id``;
-            every vehicle of the newest snapshot and of the older ones is a track.
+            the SDV and every vehicle of the newest snapshot within ``radius_m`` are tracks,
+            with their buffered history.
         """
         if not self._snaps:
             raise SimulationError("HistoryBuffer.scene: no snapshot yet")
@@ -385,8 +405,12 @@ class HistoryBuffer:
             for i, vid in enumerate(snap.ids):
                 rows.setdefault(vid, []).append((k, i))
         latest = snaps[-1]
+        dist = np.linalg.norm(latest.center_m - latest.center_m[0], axis=1)
+        keep = {vid for vid, d in zip(latest.ids, dist, strict=True) if d <= radius_m}
         tracks: dict[str, Track] = {}
         for vid, where in rows.items():
+            if vid not in keep:
+                continue
             xy = np.zeros((t, 2))
             heading = np.zeros(t)
             vel = np.zeros((t, 2))

@@ -52,3 +52,11 @@ def constant_speed_trace():
 
 def episode_dir(path: Path) -> Path:
     return path / "episodes"
+
+
+@pytest.fixture(scope="session")
+def planner_trace():
+    """The same short episode with the SDV driven by the planner fed by constant velocity."""
+    from lonplan.sim.episode import run_episode
+
+    return run_episode(short_config(predictor="cv"), 0)

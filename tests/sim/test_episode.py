@@ -51,3 +51,27 @@ def test_episode_metrics_keys_and_values(constant_speed_trace):
     assert 0.0 <= m["comfort_step_share"] <= 1.0
     assert 0.0 <= m["min_ttc_s"] <= config.ttc_horizon_s
     assert m["distance_km"] > 0
+
+
+def test_planner_episode_returns_a_trajectory_every_cycle(planner_trace, sumo_trace):
+    trace = planner_trace
+    assert trace.sdv_id == sumo_trace.sdv_id
+    assert len(trace.cycles) == 10
+    assert all(c.has_trajectory for c in trace.cycles), [c.reason for c in trace.cycles]
+    assert not [c for c in trace.cycles if c.status == "error"]
+    assert all(c.solve_time_s is not None and c.solve_time_s >= 0 for c in trace.cycles)
+    assert all(m is not None for m in trace.motions)
+    # the SDV is where the plans put it: speeds are the plans' (finite, >= 0)
+    assert np.isfinite(trace.sdv_speed_mps).all() and (trace.sdv_speed_mps >= 0).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("predictor", ["lon", "oracle"])
+def test_a_full_episode_with_the_planner(predictor):
+    from lonplan.sim.episode import run_episode
+
+    config = SimConfig(network="spider", predictor=predictor, seed=0)
+    trace = run_episode(config, 0)
+    m = episode_metrics(trace, config)
+    assert m["plan_cycles"] == 100 and m["cycles_with_trajectory"] == 100
+    assert m["steps"] == 201

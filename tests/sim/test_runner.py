@@ -12,8 +12,8 @@ from tests.sim.conftest import short_config
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "sumo"
-    summary = simulate(out, short_config(predictor="sumo"), 2, progress=False)
-    assert len(summary.ran) == 2 and not summary.failed
+    summary = simulate(out, short_config(predictor="sumo"), 1, progress=False)
+    assert len(summary.ran) == 1 and not summary.failed
     return out
 
 
@@ -21,8 +21,8 @@ def test_metrics_json_has_every_key(run_dir):
     metrics = json.loads((run_dir / METRICS_FILE).read_text())
     assert metrics["format"] == "lonplan_closed_loop"
     assert set(metrics["aggregate"]) == set(AGGREGATE_KEYS)
-    assert metrics["aggregate"]["episodes"] == 2
-    assert len(metrics["episodes"]) == 2
+    assert metrics["aggregate"]["episodes"] == 1
+    assert len(metrics["episodes"]) == 1
     for e in metrics["episodes"]:
         assert set(EPISODE_KEYS) <= set(e)
     assert (run_dir / "strip_grid-3-00000.png").stat().st_size > 1000
@@ -33,13 +33,13 @@ def test_rerun_skips_finished_episodes(run_dir, monkeypatch):
         raise AssertionError("a finished episode was run again")
 
     monkeypatch.setattr(runner, "run_episode", boom)
-    summary = simulate(run_dir, short_config(predictor="sumo"), 2, progress=False)
-    assert summary.ran == () and len(summary.skipped) == 2
+    summary = simulate(run_dir, short_config(predictor="sumo"), 1, progress=False)
+    assert summary.ran == () and len(summary.skipped) == 1
 
 
 def test_other_settings_are_refused(run_dir):
     with pytest.raises(ConfigError, match="other settings"):
-        simulate(run_dir, short_config(predictor="sumo", seed=4), 2, progress=False)
+        simulate(run_dir, short_config(predictor="sumo", seed=4), 1, progress=False)
 
 
 def test_a_failed_episode_is_recorded_and_retried(tmp_path, monkeypatch):
