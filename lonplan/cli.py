@@ -1,7 +1,7 @@
 """The ``lonplan`` command line (also ``python -m lonplan``).
 
 Subcommands: ``demo``, ``data generate|info|coverage|samples``, ``train``, ``evaluate``,
-``plot scene|raster``.
+``evaluate-trajectories``, ``plot scene|raster``.
 Each long command shows a progress bar and ends with a summary table; ``--json`` prints
 machine-readable results instead where offered.
 """
@@ -193,6 +193,60 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evaluate_trajectories(args: argparse.Namespace) -> int:
+    from lonplan.errors import ConfigError
+    from lonplan.evaluation.runner import parse_shard
+    from lonplan.evaluation.trajectories import (
+        RESULTS,
+        TrajectoryEvalConfig,
+        aggregate,
+        evaluate_trajectories,
+        trajectory_table,
+    )
+    from lonplan.viz.trajectory_plot import save_trajectory_figures
+
+    if args.aggregate is not None:
+        out = Path(args.aggregate)
+        results = aggregate(out, num_resamples=args.bootstrap)
+    else:
+        if args.source is None or args.out is None:
+            raise ConfigError(
+                "evaluate-trajectories needs SOURCE and --out DIR (or --aggregate DIR)"
+            )
+        out = Path(args.out)
+        config = TrajectoryEvalConfig(
+            horizon_s=args.horizon_s,
+            methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()),
+            max_modes=args.k,
+            frame_stride_s=args.frame_stride_s,
+            max_frames_per_scene=args.max_frames,
+            model_path=args.model,
+            mtp_model_path=args.mtp_model,
+        )
+        run = evaluate_trajectories(
+            args.source,
+            out,
+            config,
+            workers=args.workers,
+            shard=parse_shard(args.shard),
+            num_resamples=args.bootstrap,
+        )
+        print(f"scenes: {len(run.computed)} evaluated, {len(run.existing)} already done")
+        if run.results is None:
+            print(
+                f"{len(run.missing)} scenes of other shards are still missing; once their "
+                f"parts are in {out}: lonplan evaluate-trajectories --aggregate {out}"
+            )
+            return 0
+        results = run.results
+    figures = save_trajectory_figures(out, results)
+    print(trajectory_table(results))
+    print(f"results: {out / RESULTS}")
+    for path in figures:
+        print(f"figure: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="lonplan", description=__doc__.splitlines()[0])
@@ -290,6 +344,34 @@ def build_parser() -> argparse.ArgumentParser:
         "--aggregate", default=None, metavar="DIR", help="only merge the parts in DIR (shards)"
     )
     ev.set_defaults(func=_cmd_evaluate)
+
+    evt = sub.add_parser(
+        "evaluate-trajectories",
+        help="LON's timed most likely paths vs MTP's modes: minADE/minFDE, miss, calibration",
+        description="Score timed most likely paths (LON), modes (MTP) and one-mode baselines "
+        "against recorded futures on the evaluation's actor-frames; writes "
+        "OUT/trajectories.json, per-scene parts (a killed run resumes) and figures.",
+    )
+    evt.add_argument("source", nargs="?", help="scenes (any source lonplan reads)")
+    evt.add_argument("--out", default=None, help="output folder (may be an evaluate folder)")
+    evt.add_argument("--horizon-s", type=float, default=9.0)
+    evt.add_argument(
+        "--methods", default="lon,mtp,ukf,cv", help="comma list of lon,mtp,ukf,cv,truth"
+    )
+    evt.add_argument("--k", type=int, default=3, help="forecasts scored per method (k = 1..K)")
+    evt.add_argument(
+        "--max-frames", type=int, default=None, help="actor-frames per scene (default: all at 1 Hz)"
+    )
+    evt.add_argument("--frame-stride-s", type=float, default=1.0, help="step between frames")
+    evt.add_argument("--workers", type=int, default=1, help="processes")
+    evt.add_argument("--shard", default="0/1", help="I/N: this run takes scenes I, I+N, ...")
+    evt.add_argument("--model", default=None, help="LON checkpoint (default: shipped)")
+    evt.add_argument("--mtp-model", default=None, help="MTP checkpoint (default: shipped)")
+    evt.add_argument("--bootstrap", type=int, default=1000, help="scene-bootstrap resamples")
+    evt.add_argument(
+        "--aggregate", default=None, metavar="DIR", help="only merge the parts in DIR (shards)"
+    )
+    evt.set_defaults(func=_cmd_evaluate_trajectories)
 
     from lonplan.sim.cli import register as register_simulate  # lonplan simulate
 
