@@ -260,9 +260,7 @@ class PlannerDriver(Driver):
 
             self._predictor = OraclePredictor(world)
         elif self._predictor is None:
-            from lonplan.predictors.registry import get_predictor
-
-            self._predictor = get_predictor(self.predictor_name)
+            self._predictor = _shared_predictor(self.predictor_name)
         self.planner.reset()  # no previous plan from another episode; workspaces kept
 
     def plan(
@@ -321,6 +319,18 @@ class PlannerDriver(Driver):
             violations=len(result.violations),
         )
         return motion, record
+
+
+_PREDICTORS: dict[str, Any] = {}
+
+
+def _shared_predictor(name: str) -> Any:
+    """One predictor object per name and process (a model loads once per worker)."""
+    if name not in _PREDICTORS:
+        from lonplan.predictors.registry import get_predictor
+
+        _PREDICTORS[name] = get_predictor(name)
+    return _PREDICTORS[name]
 
 
 DRIVER_NAMES: tuple[str, ...] = ("lon", "mtp", "ukf", "cv", "oracle", "sumo")

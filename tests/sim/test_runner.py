@@ -11,8 +11,8 @@ from tests.sim.conftest import short_config
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run") / "sumo"
-    summary = simulate(out, short_config(predictor="sumo"), 1, progress=False)
+    out = tmp_path_factory.mktemp("run") / "oracle"
+    summary = simulate(out, short_config(predictor="oracle"), 1, progress=False)
     assert len(summary.ran) == 1 and not summary.failed
     return out
 
@@ -25,6 +25,8 @@ def test_metrics_json_has_every_key(run_dir):
     assert len(metrics["episodes"]) == 1
     for e in metrics["episodes"]:
         assert set(EPISODE_KEYS) <= set(e)
+        assert e["plan_cycles"] == e["cycles_with_trajectory"] == 10  # the oracle-fed planner
+    assert metrics["aggregate"]["solve_time_s_p50"] is not None
     assert (run_dir / "strip_grid-3-00000.png").stat().st_size > 1000
 
 
@@ -33,13 +35,13 @@ def test_rerun_skips_finished_episodes(run_dir, monkeypatch):
         raise AssertionError("a finished episode was run again")
 
     monkeypatch.setattr(runner, "run_episode", boom)
-    summary = simulate(run_dir, short_config(predictor="sumo"), 1, progress=False)
+    summary = simulate(run_dir, short_config(predictor="oracle"), 1, progress=False)
     assert summary.ran == () and len(summary.skipped) == 1
 
 
 def test_other_settings_are_refused(run_dir):
     with pytest.raises(ConfigError, match="other settings"):
-        simulate(run_dir, short_config(predictor="sumo", seed=4), 1, progress=False)
+        simulate(run_dir, short_config(predictor="oracle", seed=4), 1, progress=False)
 
 
 def test_a_failed_episode_is_recorded_and_retried(tmp_path, monkeypatch):
@@ -63,3 +65,12 @@ def test_parse_shard():
     for bad in ("4/4", "a/b", "1"):
         with pytest.raises(ConfigError):
             parse_shard(bad)
+
+
+@pytest.mark.slow
+def test_workers_and_shards_fill_one_run(tmp_path):
+    config = short_config(predictor="sumo")
+    a = simulate(tmp_path, config, 4, shard=(0, 2), workers=2, progress=False)
+    b = simulate(tmp_path, config, 4, shard=(1, 2), workers=2, progress=False)
+    assert sorted(a.ran + b.ran) == [config.episode_id(i) for i in range(4)]
+    assert b.metrics["aggregate"]["episodes"] == 4

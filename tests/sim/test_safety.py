@@ -87,3 +87,21 @@ def test_sdv_ttc_along_a_turning_route():
     along = sdv_ttc(chain, np.zeros(2), 0.0, 10.0, 4.5, 1.8, *car, horizon_s=6.0)
     straight = sdv_ttc(None, np.zeros(2), 0.0, 10.0, 4.5, 1.8, *car, horizon_s=6.0)
     assert np.isfinite(along[0]) and math.isinf(straight[0])
+
+
+def test_oracle_mixture_spreads_along_the_heading_by_the_brackets():
+    from lonplan.sim.oracle import as_mixture
+    from lonplan.timing import TimedTrajectory
+
+    t = np.arange(11) * 0.1
+
+    def traj(v, early=None, late=None):
+        xy = np.stack([v * t, 0 * t], 1)
+        return TimedTrajectory("a", 1.0, t, v * t, xy, 0 * t, np.full(11, v), 0 * t, 4.5, 1.8,
+                               early=early, late=late)  # fmt: skip
+
+    mix = as_mixture(traj(10.0, early=traj(12.0), late=traj(7.0)), 30)
+    assert mix.times_s[0] == pytest.approx(0.1) and len(mix.times_s) == 10
+    sigma_along = np.sqrt(mix.cov_m2[0, :, 0, 0])
+    np.testing.assert_allclose(sigma_along, 3.0 * t[1:], atol=1e-3)  # the late offset is larger
+    np.testing.assert_allclose(np.sqrt(mix.cov_m2[0, :, 1, 1]), 0.05)
