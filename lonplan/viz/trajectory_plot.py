@@ -113,7 +113,11 @@ _ORDER = ("lon", "mtp", "ukf", "cv", "truth")
 
 def _draw_example(ax: Axes, part: TrajectoryPart, g: int) -> None:
     ex = part.examples
-    whole = np.flatnonzero(np.abs(ex.times_s - np.round(ex.times_s)) < 1e-6)  # dots each second
+    last = float(ex.times_s[-1]) if len(ex.times_s) else 0.0
+    seconds = np.arange(1, math.floor(last + 1e-6) + 1)
+    whole = np.unique(
+        np.array([np.argmin(np.abs(ex.times_s - sec)) for sec in seconds], dtype=np.int64)
+    )
     pose = ex.pose[g]
     for lane, ok in zip(ex.lane_xy_m[g], ex.lane_valid[g], strict=True):
         if ok:
