@@ -2,7 +2,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup demo test test-slow bench lint
+.PHONY: setup demo test test-slow bench lint notebooks
 
 setup:
 	python3 -m venv $(VENV)
@@ -27,3 +27,7 @@ test-slow:
 
 bench:
 	$(PY) -m benchmarks
+
+# The notebooks under notebooks/, executed top to bottom (nbmake: one pytest item each).
+notebooks:
+	$(PY) -m pytest --nbmake --nbmake-timeout=600 -p no:cacheprovider notebooks
