@@ -14,7 +14,9 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
 - ``drivable_violation_steps``: steps with an SDV corner off the drivable area;
 - planning: ``plan_cycles``, ``fallback_cycles``, ``cycles_with_trajectory``,
   ``solve_time_s`` (each cycle's QP time; p50 / p99 over the run) and ``cycle_time_s``
-  (whole cycle: prediction, cost map, plan).
+  (whole cycle: prediction, cost map, plan);
+- ``trace``: the SDV's executed states at 10 Hz (time, x, y, heading, speed, longitudinal
+  acceleration, smallest TTC) and each cycle's status, for figures and checks.
 
 Over a run (:func:`aggregate`): sums and rates per km pooled over episodes (sum of events /
 sum of km), means of the per-episode values, pooled comfort and drivable shares, pooled
@@ -67,6 +69,7 @@ EPISODE_KEYS: tuple[str, ...] = (
     "cycle_time_s",
     "sumo_collisions",
     "timings_s",
+    "trace",
 )
 """Keys of an episode's result (see the module docstring)."""
 
@@ -140,6 +143,18 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "cycle_time_s": [round(c.cycle_time_s, 6) for c in cycles],
         "sumo_collisions": trace.sumo_collisions,
         "timings_s": dict(trace.timings_s),
+        "trace": {
+            "time_s": np.round(trace.time_s, 2).tolist(),
+            "x_m": np.round(trace.sdv_xy_m[:, 0], 3).tolist(),
+            "y_m": np.round(trace.sdv_xy_m[:, 1], 3).tolist(),
+            "heading_rad": np.round(trace.sdv_heading_rad, 5).tolist(),
+            "speed_mps": np.round(trace.sdv_speed_mps, 4).tolist(),
+            "lon_accel_mps2": np.round(signals.lon_accel_mps2, 3).tolist(),
+            "min_ttc_s": [
+                None if not math.isfinite(x) else round(float(x), 3) for x in trace.min_ttc_s
+            ],
+            "cycle_status": [c.status for c in cycles],
+        },
     }
 
 
