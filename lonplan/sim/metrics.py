@@ -249,6 +249,7 @@ COMPARE_METRICS: tuple[CompareMetric, ...] = (
     CompareMetric("progress (m)", "progress_m", None, "higher"),
     CompareMetric("comfort steps", "comfort_step_share", None, "higher"),
     CompareMetric("off-road steps", "drivable_violation_steps", "steps", "lower"),
+    CompareMetric("fallback rate", "fallback_cycles", "plan_cycles", "lower"),
 )
 """Columns of :func:`compare`'s table."""
 
@@ -379,23 +380,27 @@ def compare_table(result: Mapping[str, Any]) -> str:
         return "no runs to compare"
     names = list(next(iter(metrics.values()))["values"])
     cols = list(metrics)
+    cells: dict[str, list[str]] = {"predictor": []}
+    for c in cols:
+        cells[c] = []
+    for name in names:
+        rows = [(name, "values")] + ([] if name == result["baseline"] else [("", "differences")])
+        for label, kind in rows:
+            cells["predictor"].append(label)
+            for c in cols:
+                v = metrics[c][kind].get(name)
+                cells[c].append(("d " if kind == "differences" else "") + _fmt(v))
+    widths = {k: max(len(k), *(len(x) for x in v)) + 2 for k, v in cells.items()}
     lines = [
         f"{len(result['episodes'])} paired episodes; baseline {result['baseline']}; "
-        "value [95 % bootstrap interval], second row: difference to the baseline",
+        "value [95 % bootstrap interval]; rows 'd': paired difference to the baseline",
+        "predictor".ljust(widths["predictor"]) + "".join(c.rjust(widths[c]) for c in cols),
     ]
-    width = 26
-    lines.append(f"{'predictor':<10}" + "".join(f"{c:>{width}}" for c in cols))
-    for name in names:
-        row = f"{name:<10}"
-        diff_row = f"{'':<10}"
-        for c in cols:
-            v = metrics[c]["values"][name]
-            row += f"{_fmt(v):>{width}}"
-            d = metrics[c]["differences"].get(name)
-            diff_row += f"{('d ' + _fmt(d)) if d else '':>{width}}"
-        lines.append(row)
-        if name != result["baseline"]:
-            lines.append(diff_row)
+    for i in range(len(cells["predictor"])):
+        lines.append(
+            cells["predictor"][i].ljust(widths["predictor"])
+            + "".join(cells[c][i].rjust(widths[c]) for c in cols)
+        )
     return "\n".join(lines)
 
 
