@@ -35,7 +35,7 @@ from lonplan.errors import MapWarning, SceneWarning
 from lonplan.io import load_scenes
 from lonplan.io.atomic import write_text_atomic
 from lonplan.path_stats import path_coverage
-from lonplan.predictors.registry import LONPredictor, Prediction, Predictor
+from lonplan.predictors.registry import LONPredictor, Prediction, Predictor, get_predictor
 from lonplan.scene import Scene
 
 AV2_T_INDEX = 49
@@ -197,8 +197,13 @@ def _plan_entry(result: Any) -> dict[str, object]:
     }
 
 
-def _plan_stages(scene: Scene, t: int, preds: dict[str, Any], out_dir: Path) -> dict[str, object]:
-    """Steps 4-6: cost maps and plans (LON, from the predictions made; MTP where shipped)."""
+def _plan_stages(
+    scene: Scene, t: int, preds: dict[str, Any], out_dir: Path, mtp_model: Path | None = None
+) -> dict[str, object]:
+    """Steps 4-6: cost maps and plans (LON, from the predictions made; MTP where shipped).
+
+    ``mtp_model``: an MTP checkpoint; None: the shipped one, skipped where there is none.
+    """
     from lonplan.costmap import costmap
     from lonplan.models.mtp_inference import shipped_mtp_path
     from lonplan.planning import PLAN_DEFAULT, Planner
@@ -218,17 +223,20 @@ def _plan_stages(scene: Scene, t: int, preds: dict[str, Any], out_dir: Path) -> 
     save_figure(plot_plan(scene, result, cost_map.trajectories, cost_map=cost_map), plan_figure)
     out["plan"] = {**_plan_entry(result), "predictor": "lon", "figure": str(plan_figure)}
 
-    if shipped_mtp_path().exists():
+    mtp_path = shipped_mtp_path() if mtp_model is None else Path(mtp_model)
+    if mtp_path.exists():
         start = time.perf_counter()
-        mtp_map = costmap(scene, t, predictor="mtp")
+        mtp = get_predictor("mtp", model_path=mtp_path)
+        mtp_map = costmap(scene, t, predictor=mtp)
         mtp_seconds = time.perf_counter() - start
         mtp_plan = Planner(PLAN_DEFAULT).plan(scene, t, cost_map=mtp_map)
         out["mtp"] = {
+            "model": mtp_path.name,
             "cost_map": _cost_map_entry(mtp_map, mtp_seconds),
             "plan": {**_plan_entry(mtp_plan), "predictor": "mtp"},
         }
     else:
-        out["mtp"] = {"skipped": f"no shipped MTP model at {shipped_mtp_path()}"}
+        out["mtp"] = {"skipped": f"no MTP model at {mtp_path}"}
     return out
 
 
@@ -271,7 +279,11 @@ def _print_entry(entry: dict[str, Any]) -> None:
 
 
 def run_demo(
-    out_dir: Path, simulate: bool = True, horizon_s: float = 6.0, plan: bool = True
+    out_dir: Path,
+    simulate: bool = True,
+    horizon_s: float = 6.0,
+    plan: bool = True,
+    mtp_model: Path | None = None,
 ) -> dict[str, object]:
     """Run the demo into ``out_dir``; returns (and writes) its summary.
 
@@ -280,6 +292,8 @@ def run_demo(
         simulate: also simulate a fresh SUMO scene (about 5 s) and run on it.
         horizon_s: horizon of the coverage statistics and of Figure 3.
         plan: run the planning stages (most likely paths, cost map, plan).
+        mtp_model: an MTP checkpoint for the comparison; None: the shipped one (skipped
+            where the package has none).
     """
     from lonplan.models.inference import load_model, predict_all, shipped_model_path
     from lonplan.viz.occupancy_plot import plot_predictions
@@ -334,7 +348,7 @@ def run_demo(
             }
             if plan and scene.sdv_id is not None:
                 entry["most_likely_paths"] = _most_likely_paths(scene, t_index, preds, out_dir)
-                entry.update(_plan_stages(scene, t_index, preds, out_dir))
+                entry.update(_plan_stages(scene, t_index, preds, out_dir, mtp_model))
         entry["seconds"] = round(time.perf_counter() - start, 2)
         summary["scenes"].append(entry)
         print(

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from lonplan.models.inference import load_model, shipped_model_path
 from lonplan.pipeline import AV2_T_INDEX, bundled_scene, run_demo
 
@@ -53,3 +55,36 @@ def test_demo_on_the_bundled_real_scene(tmp_path):
     assert written["scenes"][0]["scene_id"] == entry["scene_id"]
     assert written["scenes"][0]["plan"]["status"] == plan["status"]
     assert written["seconds"] > 0
+
+
+@pytest.mark.slow  # a second cost map and plan, and figures: about 15 s on 2 cores
+def test_demo_compares_with_mtp_where_a_model_exists(tmp_path):
+    """The MTP branch, on an untrained checkpoint (meaningless numbers, real types)."""
+    import numpy as np
+    import torch
+
+    from lonplan.config import MTP_LITE
+    from lonplan.features import ACTOR_FEATURES, PATH_FEATURES, FeatureNormalizer
+    from lonplan.models.checkpoint import save_checkpoint
+    from lonplan.models.inference import predict_all
+    from lonplan.models.mtp import MTPNet
+    from lonplan.pipeline import _plan_stages
+
+    torch.manual_seed(0)
+    a, p = len(ACTOR_FEATURES), len(PATH_FEATURES)
+    ones = np.ones
+    normalizer = FeatureNormalizer(
+        np.zeros(a, np.float32), ones(a, np.float32), np.zeros(p, np.float32), ones(p, np.float32)
+    )
+    checkpoint = tmp_path / "mtp_untrained.pt"
+    save_checkpoint(checkpoint, "mtp", MTPNet(MTP_LITE).eval(), MTP_LITE, normalizer)
+
+    scene = bundled_scene()
+    preds = predict_all(scene, AV2_T_INDEX, horizon_s=9.0)
+    out = _plan_stages(scene, AV2_T_INDEX, preds, tmp_path, mtp_model=checkpoint)
+    mtp = out["mtp"]
+    assert mtp["model"] == checkpoint.name and mtp["cost_map"]["predictor"] == "mtp"
+    assert mtp["cost_map"]["served_by"].get("mtp", 0) > 0
+    assert mtp["plan"]["predictor"] == "mtp" and mtp["plan"]["status"]
+    missing = _plan_stages(scene, AV2_T_INDEX, preds, tmp_path, mtp_model=tmp_path / "none.pt")
+    assert "skipped" in missing["mtp"]
