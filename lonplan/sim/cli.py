@@ -95,6 +95,7 @@ def _aggregate_table(predictor: str, agg: dict[str, Any]) -> str:
         "solve_time_s_p99",
         "cycle_time_s_p50",
         "episode_wall_s_mean",
+        "episode_cpu_s_mean",
     )
     width = max(len(k) for k in keys)
     lines = [f"predictor: {predictor}"]

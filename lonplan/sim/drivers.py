@@ -11,10 +11,12 @@ cycle together with a :class:`CycleRecord`. Drivers:
 - :class:`PlannerDriver`: :func:`lonplan.planning.plan` with a predictor (``lon``, ``mtp``,
   ``ukf``, ``cv``, or ``oracle``: :class:`~lonplan.sim.oracle.OraclePredictor`).
 
-When the planner raises a lonplan error or returns a trajectory that cannot be followed
-(non-finite, or shorter than the next cycle), the harness brakes along the current heading
-at ``HARNESS_BRAKE_MPS2`` and records the cycle as one without a trajectory: the goal
-"every step returns a trajectory" is counted, not assumed.
+When the planner raises a :class:`~lonplan.errors.SceneError` or
+:class:`~lonplan.errors.MapError` (this scene, this route) or returns a trajectory that
+cannot be followed (non-finite, or shorter than the next cycle), the harness brakes along
+the current heading at ``HARNESS_BRAKE_MPS2`` and records the cycle as one without a
+trajectory: the goal "every step returns a trajectory" is counted, not assumed. Other
+errors (a missing checkpoint, a bad configuration) fail the episode.
 
 Shapes: T trajectory samples.
 """
@@ -29,7 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from lonplan.errors import ConfigError, LonplanError
+from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray
 from lonplan.scene import Scene
 from lonplan.sim.routes import LaneChain, project_on_polyline
@@ -261,6 +263,8 @@ class PlannerDriver(Driver):
             self._predictor = OraclePredictor(world)
         elif self._predictor is None:
             self._predictor = _shared_predictor(self.predictor_name)
+            # Load a model now: a missing checkpoint fails the episode, not each cycle.
+            getattr(self._predictor, "model", None)
         self.planner.reset()  # no previous plan from another episode; workspaces kept
 
     def plan(
@@ -295,7 +299,7 @@ class PlannerDriver(Driver):
             result = plan(
                 scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map, planner=self.planner
             )
-        except LonplanError as exc:
+        except (SceneError, MapError) as exc:  # this scene or route: recorded, the SDV brakes
             elapsed = time.perf_counter() - started
             return None, CycleRecord(time_s, "error", False, True, None, elapsed, str(exc)[:300])
         elapsed = time.perf_counter() - started

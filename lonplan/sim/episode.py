@@ -23,6 +23,7 @@ ends early when the SDV reaches the end of its route (SUMO removes it).
 
 from __future__ import annotations
 
+import resource
 import shutil
 import tempfile
 import time
@@ -241,7 +242,9 @@ class EpisodeTrace:
         motions: (T,) the motion followed at each step (None under SUMO's control).
         ended: ``"duration"`` or ``"route_end"``.
         sumo_collisions: collisions SUMO logged among all vehicles (SDV included).
-        timings_s: wall time of the phases (build, warmup, loop, total).
+        timings_s: wall time of the phases (build, warmup, loop, total) and the CPU
+            seconds of the episode (``cpu``: this process and SUMO's tools, independent of
+            how busy the machine is).
         lane_map: the network's map (for figures).
     """
 
@@ -289,13 +292,23 @@ def run_episode(
         SimulationError: SUMO failed, or no car qualified as the SDV.
     """
     started = time.perf_counter()
+    cpu_started = _cpu_s()
     own_work = work_dir is None
     work = Path(tempfile.mkdtemp(prefix="lonplan_sim_")) if work_dir is None else Path(work_dir)
     try:
-        return _run(config, index, work, driver, started)
+        trace = _run(config, index, work, driver, started)
+        timings = {**trace.timings_s, "cpu": round(_cpu_s() - cpu_started, 3)}
+        return _with(trace, timings_s=timings)
     finally:
         if own_work:
             shutil.rmtree(work, ignore_errors=True)
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children (SUMO's tools)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def _run(

@@ -99,6 +99,7 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "cycle_time_s_p50",
     "cycle_time_s_p99",
     "episode_wall_s_mean",
+    "episode_cpu_s_mean",
 )
 """Keys of a run's aggregate."""
 
@@ -215,6 +216,11 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "cycle_time_s_p99": _percentile(cycle, 99),
         "episode_wall_s_mean": _r(
             float(np.mean([e["timings_s"].get("total", math.nan) for e in episodes])), 3
+        )
+        if n
+        else None,
+        "episode_cpu_s_mean": _r(
+            float(np.mean([e["timings_s"].get("cpu", math.nan) for e in episodes])), 3
         )
         if n
         else None,
