@@ -1550,6 +1550,18 @@ def trajectory_table(results: dict[str, Any]) -> str:
         f"{results['n_actor_frames']} in {results['n_scenes']} scenes; missing: "
         + ", ".join(f"{_LABELS.get(m, m)} {e['n_missing']}" for m, e in results["methods"].items())
     )
+    for split, block in (results.get("splits") or {}).items():
+        if not block.get("n_common"):
+            continue
+        shown = [
+            f"{_LABELS.get(m, m)} {_cell((e['k'].get(kmax) or {}).get('min_fde_m'))}"
+            for m, e in block["methods"].items()
+            if m != "truth"
+        ]
+        lines.append(
+            f"{split.replace('_', ' ')} ({block['n_common']} frames), minFDE@{kmax} m: "
+            + "; ".join(shown)
+        )
     cal = results.get("branch_calibration")
     if cal:
         dec = cal.get("decided") or {}
