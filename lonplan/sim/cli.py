@@ -42,6 +42,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.json,
         strip_episode=None if args.no_strip else 0,
+        inputs_cache=args.inputs_cache,
     )
     agg = run.metrics["aggregate"]
     if args.json:
@@ -134,6 +135,12 @@ def register(sub: Any) -> None:
     sim.add_argument("--drivers", choices=["assertive", "datagen"], default="assertive")
     sim.add_argument("--plan-preset", default="default", help="planner preset")
     sim.add_argument("--no-strip", action="store_true", help="skip the image strip")
+    sim.add_argument(
+        "--inputs-cache",
+        default=None,
+        metavar="DIR",
+        help="folder shared by the runs of a comparison: networks and routes built once",
+    )
     sim.add_argument("--compare", nargs="+", default=None, metavar="DIR", help="runs to compare")
     sim.add_argument("--baseline", default=None, help="--compare: difference baseline")
     sim.add_argument("--bootstrap", type=int, default=2000, help="--compare: resamples")

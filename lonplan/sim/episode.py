@@ -23,6 +23,7 @@ ends early when the SDV reaches the end of its route (SUMO removes it).
 
 from __future__ import annotations
 
+import os
 import resource
 import shutil
 import tempfile
@@ -61,7 +62,7 @@ from lonplan.sim.safety import (
     sdv_corners,
     sdv_ttc,
 )
-from lonplan.sim.sumo import PROFILES, build_inputs, sumo_api, sumo_command
+from lonplan.sim.sumo import PROFILES, build_inputs, cached_inputs, sumo_api, sumo_command
 from lonplan.sim.world import HistoryBuffer, Snapshot, SumoWorld, collision_log_count
 
 _SDV_RETRY_STEPS = 10
@@ -276,6 +277,7 @@ def run_episode(
     index: int,
     work_dir: Path | None = None,
     driver: Driver | None = None,
+    inputs_cache: str | os.PathLike[str] | None = None,
 ) -> EpisodeTrace:
     """Run episode ``index`` of ``config`` (see the module docstring).
 
@@ -284,6 +286,9 @@ def run_episode(
         index: the episode index (its seed is ``scene_seed(config.seed, index)``).
         work_dir: folder for SUMO's files (a temporary one, removed, when None).
         driver: the SDV's driver; None: the one ``config.predictor`` names.
+        inputs_cache: a folder where the episode's network and routes are built once and
+            reused by every run (predictor) of a comparison
+            (:func:`lonplan.sim.sumo.cached_inputs`); None: built in ``work_dir``.
 
     Returns:
         The episode's trace.
@@ -296,7 +301,7 @@ def run_episode(
     own_work = work_dir is None
     work = Path(tempfile.mkdtemp(prefix="lonplan_sim_")) if work_dir is None else Path(work_dir)
     try:
-        trace = _run(config, index, work, driver, started)
+        trace = _run(config, index, work, driver, started, inputs_cache)
         timings = {**trace.timings_s, "cpu": round(_cpu_s() - cpu_started, 3)}
         return _with(trace, timings_s=timings)
     finally:
@@ -312,15 +317,25 @@ def _cpu_s() -> float:
 
 
 def _run(
-    config: SimConfig, index: int, work: Path, driver: Driver | None, started: float
+    config: SimConfig,
+    index: int,
+    work: Path,
+    driver: Driver | None,
+    started: float,
+    inputs_cache: str | os.PathLike[str] | None,
 ) -> EpisodeTrace:
     episode_id = config.episode_id(index)
     kind = network_for_scene(config.network, index)
     settle_s = config.warmup_s + _SDV_RETRIES * _SDV_RETRY_STEPS * STEP_S
     end_s = settle_s + config.history_s + config.duration_s + 1.0
-    inputs = build_inputs(
-        config.seed, index, kind, end_s, PROFILES[config.drivers], work, config.traffic_factor
-    )
+    profile = PROFILES[config.drivers]
+    if inputs_cache is None:
+        inputs = build_inputs(config.seed, index, kind, end_s, profile, work, config.traffic_factor)
+    else:
+        key = f"{episode_id}-{config.drivers}-x{config.traffic_factor:g}-{end_s:g}s"
+        inputs = cached_inputs(
+            Path(inputs_cache), key, config.seed, index, kind, end_s, profile, config.traffic_factor
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MapWarning)
         lane_map = read_sumo_net(inputs.net_path, map_id=episode_id)

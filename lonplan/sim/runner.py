@@ -98,6 +98,7 @@ def simulate(
     workers: int = 1,
     progress: bool = True,
     strip_episode: int | None = 0,
+    inputs_cache: str | os.PathLike[str] | None = None,
 ) -> RunSummary:
     """Run episodes ``0 .. episodes - 1`` of ``config`` (this shard's) into ``out_dir``.
 
@@ -109,6 +110,8 @@ def simulate(
         workers: episodes run in parallel (processes).
         progress: show a progress bar.
         strip_episode: index of the episode whose image strip is drawn (None: none).
+        inputs_cache: folder shared by the runs of a comparison where each episode's SUMO
+            network and routes are built once (None: every run builds its own).
 
     Returns:
         The :class:`RunSummary`.
@@ -134,7 +137,8 @@ def simulate(
     ran: list[str] = []
     failed: dict[str, str] = {}
     try:
-        for episode_id, error, wall_s in _jobs(config, out, todo, workers, strip_episode):
+        jobs = _jobs(config, out, todo, workers, strip_episode, inputs_cache)
+        for episode_id, error, wall_s in jobs:
             if error:
                 failed[episode_id] = error.strip().splitlines()[-1][:300]
             else:
@@ -155,9 +159,15 @@ def simulate(
 
 
 def _jobs(
-    config: SimConfig, out: Path, todo: list[int], workers: int, strip_episode: int | None
+    config: SimConfig,
+    out: Path,
+    todo: list[int],
+    workers: int,
+    strip_episode: int | None,
+    inputs_cache: str | os.PathLike[str] | None,
 ) -> Iterator[tuple[str, str, float]]:
-    jobs = [(config, k, str(out), k == strip_episode) for k in todo]
+    cache = None if inputs_cache is None else str(Path(inputs_cache).resolve())
+    jobs = [(config, k, str(out), k == strip_episode, cache) for k in todo]
     if workers == 1 or len(jobs) <= 1:
         for job in jobs:
             yield _episode_job(job)
@@ -172,15 +182,15 @@ def _init_worker() -> None:
     os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
-def _episode_job(job: tuple[SimConfig, int, str, bool]) -> tuple[str, str, float]:
+def _episode_job(job: tuple[SimConfig, int, str, bool, str | None]) -> tuple[str, str, float]:
     """Run one episode and write its result; returns (id, error text or "", wall s)."""
-    config, index, out_text, draw = job
+    config, index, out_text, draw, cache = job
     out = Path(out_text)
     episode_id = config.episode_id(index)
     started = time.perf_counter()
     error_file = out / EPISODES_DIR / f"{episode_id}.error.txt"
     try:
-        trace = run_episode(config, index)
+        trace = run_episode(config, index, inputs_cache=cache)
         result = episode_metrics(trace, config)
         result["index"] = index
         result["settings"] = config.to_json()

@@ -17,7 +17,9 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import os
+import shutil
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -226,3 +228,50 @@ def sumo_command(inputs: EpisodeInputs, end_s: float, collision_log: Path) -> li
         "--no-warnings", "true",
         "--duration-log.disable", "true",
     ]  # fmt: skip
+
+
+def cached_inputs(
+    cache: Path,
+    key: str,
+    seed: int,
+    index: int,
+    network: NetworkKind,
+    end_s: float,
+    profile: DriverProfile,
+    traffic_factor: float = 1.0,
+) -> EpisodeInputs:
+    """:func:`build_inputs` through a folder shared by the runs of a comparison.
+
+    ``cache/key`` holds the network and routes once built (in a temporary folder, then
+    moved into place); later calls with the same key reuse them (the draws are
+    deterministic, so only the SUMO tools' runs are saved). ``key`` must name everything
+    that changes them (episode, drivers, traffic factor, end time).
+    """
+    folder = cache / key
+    if not (folder / "sumo.net.xml").is_file() or not (folder / "routes.rou.xml").is_file():
+        cache.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=cache))
+        try:
+            build_inputs(seed, index, network, end_s, profile, tmp, traffic_factor)
+            try:
+                os.replace(tmp, folder)
+            except OSError:
+                if not (folder / "routes.rou.xml").is_file():
+                    raise  # not a finished copy by another process
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    rng = np.random.default_rng(scene_seed(seed, index))
+    net_spec = draw_network(network, rng)
+    types = profile.apply(vehicle_types(rng))
+    traffic = draw_traffic(rng)
+    traffic = dataclasses.replace(
+        traffic, insertion_density=traffic.insertion_density * float(traffic_factor)
+    )
+    return EpisodeInputs(
+        scene_seed(seed, index),
+        net_spec,
+        traffic,
+        tuple(types),
+        folder / "sumo.net.xml",
+        folder / "routes.rou.xml",
+    )

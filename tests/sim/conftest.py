@@ -34,20 +34,27 @@ def grid_inputs(tmp_path_factory: pytest.TempPathFactory):
 
 
 @pytest.fixture(scope="session")
-def sumo_trace():
-    """A short episode with SUMO driving the SDV."""
-    from lonplan.sim.episode import run_episode
-
-    return run_episode(short_config(predictor="sumo"), 0)
+def inputs_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder where the short episodes' networks and routes are built once."""
+    return tmp_path_factory.mktemp("inputs")
 
 
 @pytest.fixture(scope="session")
-def constant_speed_trace():
+def sumo_trace(inputs_cache: Path):
+    """A short episode with SUMO driving the SDV (its inputs built into the cache)."""
+    from lonplan.sim.episode import run_episode
+
+    return run_episode(short_config(predictor="sumo"), 0, inputs_cache=inputs_cache)
+
+
+@pytest.fixture(scope="session")
+def constant_speed_trace(inputs_cache: Path, sumo_trace):
     """The same episode with the SDV moved by lonplan along its route at 6 m/s."""
     from lonplan.sim.drivers import ConstantSpeedDriver
     from lonplan.sim.episode import run_episode
 
-    return run_episode(short_config(predictor="constant_speed"), 0, driver=ConstantSpeedDriver(6.0))
+    config = short_config(predictor="constant_speed")
+    return run_episode(config, 0, driver=ConstantSpeedDriver(6.0), inputs_cache=inputs_cache)
 
 
 def episode_dir(path: Path) -> Path:
@@ -55,8 +62,8 @@ def episode_dir(path: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
-def planner_trace():
+def planner_trace(inputs_cache: Path, sumo_trace):
     """The same short episode with the SDV driven by the planner fed by constant velocity."""
     from lonplan.sim.episode import run_episode
 
-    return run_episode(short_config(predictor="cv"), 0)
+    return run_episode(short_config(predictor="cv"), 0, inputs_cache=inputs_cache)

@@ -29,6 +29,22 @@ def test_sumo_reference_episode(sumo_trace):
     assert trace.timings_s["total"] > 0
 
 
+def test_cached_inputs_are_reused(inputs_cache, sumo_trace, monkeypatch):
+    from lonplan.datagen.networks import NetworkKind
+    from lonplan.sim import sumo
+
+    def boom(*args, **kwargs):
+        raise AssertionError("built again")
+
+    (folder,) = [p for p in inputs_cache.iterdir() if not p.name.startswith(".")]
+    assert folder.name.startswith("grid-3-00000-assertive")
+    monkeypatch.setattr(sumo, "build_inputs", boom)
+    inputs = sumo.cached_inputs(
+        inputs_cache, folder.name, 3, 0, NetworkKind.GRID, 0.0, sumo.ASSERTIVE
+    )
+    assert inputs.net_path == folder / "sumo.net.xml" and inputs.routes_path.is_file()
+
+
 def test_controlled_episode_moves_the_sdv_where_asked(constant_speed_trace, sumo_trace):
     trace = constant_speed_trace
     assert trace.sdv_id == sumo_trace.sdv_id  # same seed, same traffic, same SDV

@@ -10,9 +10,10 @@ from tests.sim.conftest import short_config
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
+def run_dir(tmp_path_factory, inputs_cache):
     out = tmp_path_factory.mktemp("run") / "oracle"
-    summary = simulate(out, short_config(predictor="oracle"), 1, progress=False)
+    config = short_config(predictor="oracle")
+    summary = simulate(out, config, 1, progress=False, inputs_cache=inputs_cache)
     assert len(summary.ran) == 1 and not summary.failed
     return out
 
