@@ -61,16 +61,29 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from lonplan.errors import ConfigError
+    from lonplan.sim.episode import SimConfig
     from lonplan.sim.metrics import compare, compare_table
     from lonplan.sim.runner import RUN_FILE, load_episodes
 
+    traffic_keys = set(SimConfig().traffic_key())
     runs: dict[str, list[dict[str, Any]]] = {}
+    first: tuple[Path, dict[str, Any]] | None = None
     for folder in args.compare:
         path = Path(folder)
         run_file = path / RUN_FILE
         if not run_file.is_file():
             raise ConfigError(f"{path}: not a closed-loop run folder (no {RUN_FILE})")
-        name = str(json.loads(run_file.read_text())["settings"].get("predictor", path.name))
+        settings = dict(json.loads(run_file.read_text())["settings"])
+        traffic = {k: settings.get(k) for k in traffic_keys}
+        if first is None:
+            first = (path, traffic)
+        elif traffic != first[1]:
+            differ = sorted(k for k in traffic_keys if traffic[k] != first[1][k])
+            raise ConfigError(
+                f"{path} and {first[0]} were run with other traffic settings ({differ}): "
+                "their episodes are not paired"
+            )
+        name = str(settings.get("predictor", path.name))
         if name in runs:
             name = f"{name}:{path.name}"
         runs[name] = load_episodes(path)

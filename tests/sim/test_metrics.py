@@ -59,3 +59,7 @@ def test_cli_compare(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "3 paired episodes" in out and "baseline lon" in out
     assert main(["simulate", "--episodes", "1"]) == 2  # no --out: a user error
+    (tmp_path / "cv" / "run.json").write_text(
+        json.dumps({"settings": {"predictor": "cv", "seed": 5}})
+    )
+    assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 2
