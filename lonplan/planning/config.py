@@ -52,7 +52,7 @@ class SolverConfig:
 
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
-    max_iter: int = 8000
+    max_iter: int = 4000
     polish: bool = True
     time_limit_s: float = 0.0
     adaptive_rho: bool = True
@@ -84,6 +84,11 @@ class SolverConfig:
 
 
 SOLVER_DEFAULT = SolverConfig()
+SOLVER_PATH = SolverConfig(polish=False)
+SOLVER_SPEED = SolverConfig(rho=0.1, scaling=10, max_iter=1500)
+"""OSQP's own rho and scaling (on speed QPs from logs, half the iterations of unscaled), and
+an iteration cap: the planner checks an iterate at the cap like a solution and takes it
+(OPTIMAL_INACCURATE) or falls back."""
 SOLVER_TIGHT = SolverConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=50_000, polish=True)
 """Tight tolerances: what the cvxpy agreement tests solve at."""
 
@@ -303,7 +308,10 @@ class PlanConfig:
         path: the lateral QP.
         speed: the longitudinal QP.
         limits: the ego's limits.
-        solver: OSQP settings of both QPs.
+        path_solver: OSQP settings of the path QP (polishing off: on 321 knots it cost 4 ms
+            against 1 ms of ADMM, and the planner clips to the bounds within 1 cm anyway).
+        speed_solver: OSQP settings of the speed QP (polishing on: 0.2 ms, and it makes
+            the active stop and follow bounds exact).
         previous_plan_max_age_s: a previous plan older than this is not reused.
         stop_at_route_end: put a stop fence where the route's lanes end (else the
             reference is extended straight past them).
@@ -313,7 +321,8 @@ class PlanConfig:
     path: PathQPConfig = field(default_factory=PathQPConfig)
     speed: SpeedQPConfig = field(default_factory=SpeedQPConfig)
     limits: VehicleLimits = field(default_factory=VehicleLimits)
-    solver: SolverConfig = field(default_factory=SolverConfig)
+    path_solver: SolverConfig = field(default_factory=lambda: SOLVER_PATH)
+    speed_solver: SolverConfig = field(default_factory=lambda: SOLVER_SPEED)
     previous_plan_max_age_s: float = 1.0
     stop_at_route_end: bool = False
 

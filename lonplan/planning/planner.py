@@ -20,9 +20,11 @@ A cycle (:meth:`Planner.plan`):
    :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
    blocking static actors; the speed QP: v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
    / |kappa|)), lowered ahead of lower values at ``v_ref_decel_mps2``; hard cap
-   sqrt(a_lat_max / |kappa|), never below what the hardest braking reaches. Both are read
-   at the free profile's positions, then once more at the solution's if they differ there
-   (by 0.5 m/s, or the cap is broken), and the QP is solved again.
+   sqrt(a_lat_max / |kappa|), never below what the hardest braking reaches; both the lowest
+   values within 2 m of the free profile's positions. Where the solution drives faster than
+   the caps at its own positions, the QP is solved once more with the values read there.
+   The reference also approaches the hard upper bounds and the following distance of
+   likely actors (:func:`_approach`), so that the cost does not fight the bounds.
 4. Fallback chain, each step validated before it is accepted: path QP failed -> the
    reference itself (the ego's offset fading to 0), if it respects the hard lateral bounds
    (FALLBACK_REFERENCE) -> speed QP failed -> the speed QP with its hard actor constraints
@@ -83,7 +85,7 @@ _A_TOL_MPS2 = 5e-2
 _JERK_TOL_MPS3 = 0.5
 _CONVERGED_M = 0.02
 _PREVIOUS_SPEED_TOL_MPS = 1.0
-_REREAD_MPS = 0.5
+_CAP_WINDOW_M = 2.0
 _REFERENCE_CACHE = 8
 
 
@@ -138,15 +140,22 @@ class _Stage:
 
     status: PlanStatus = PlanStatus.OPTIMAL
     reasons: list[str] | None = None
+    notes: list[str] | None = None  # why a step failed, added to the next fallback's reason
     path_time_s: float = 0.0
     speed_time_s: float = 0.0
     path_iters: int = 0
     speed_iters: int = 0
 
+    def note(self, reason: str) -> None:
+        self.notes = [*(self.notes or []), reason]
+
     def worse(self, status: PlanStatus, reason: str | None = None) -> None:
         if status.rank > self.status.rank:
             self.status = status
         if reason:
+            if self.notes:
+                reason += f" ({'; '.join(self.notes)})"
+                self.notes = None
             self.reasons = [*(self.reasons or []), reason]
 
     def add(self, result: QPResult, path: bool) -> None:
@@ -167,16 +176,19 @@ class Planner:
 
     def __init__(self, config: PlanConfig = PLAN_DEFAULT) -> None:
         self.config = config
-        self.path_qp = PathQP(config.path.num_knots, config.path.ds_m, config.solver)
-        self.speed_qp = SpeedQP(
-            config.speed.num_steps, config.speed.dt_s, config.speed.headway_s, config.solver
-        )
+        self.path_qp = PathQP(config.path.num_knots, config.path.ds_m, config.path_solver)
+        self.speed_qp = SpeedQP(config.speed.num_steps, config.speed.dt_s, 0.0, config.speed_solver)
         self.previous: PlanResult | None = None
+        # The last accepted speed QP solution, where and when: the next cycle's warm start.
+        self._speed_warm: tuple[QPResult, str, float] | None = None
+        self._cycle_scene_id = ""
+        self._cycle_time_s = math.nan
         self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
 
     def reset(self) -> None:
         """Forget the previous plan (a new episode); the workspaces are kept."""
         self.previous = None
+        self._speed_warm = None
 
     def reference_line(self, lane_map: LaneMap, route: Sequence[str]) -> ReferenceLine:
         """The reference line of a route (cached per map and route)."""
@@ -301,30 +313,58 @@ class Planner:
         half_w = ego.width_m / 2 + cfg.speed.corridor_margin_m
         skip = frozenset({scene.sdv_id or "", *(a.actor_id for a in statics)})
         footprints = st_footprints(ego_path, cost_map.trajectories, times, half_w, skip)
-        sb = speed_bounds(footprints, s_free, ego.length_m, fences, path_end, cfg.speed)
+        reach = _reach(v0, a0, cfg, len(times))
+        sb = speed_bounds(
+            footprints,
+            s_free,
+            ego.length_m,
+            fences,
+            path_end,
+            cfg.speed,
+            reach.s_max_m,
+            reach.s_min_m,
+        )
         for (actor_id, _), decision in sb.decisions.items():
             if decision.rank > decisions.get(actor_id, Decision.IGNORE).rank:
                 decisions[actor_id] = decision
-        brake_v = _hardest_brake_speed(v0, a0, cfg, times)
+        brake_v = reach.v_min_mps
 
-        def caps(s_at: FloatArray) -> tuple[FloatArray, FloatArray]:
-            v_ref = np.interp(s_at, path.arc_m, v_ref_along)
-            v_cap = np.maximum(np.interp(s_at, path.arc_m, v_cap_along), brake_v + 0.1)
+        def caps(
+            s_a: FloatArray, s_b: FloatArray, window_m: float = _CAP_WINDOW_M
+        ) -> tuple[FloatArray, FloatArray]:
+            # The lowest values between two position estimates (and ``window_m`` around them).
+            lo = np.minimum(s_a, s_b) - window_m
+            hi = np.maximum(s_a, s_b) + window_m
+            v_ref = _interval_min(path.arc_m, v_ref_along, lo, hi)
+            v_cap = np.maximum(_interval_min(path.arc_m, v_cap_along, lo, hi), brake_v + 0.1)
             return v_ref, v_cap
 
-        profile = self._solve_speed(sb, v0, a0, s_free, caps, stage, relaxed=False)
+        warm = self._shifted_speed_warm_start(scene, t)
+        profile = self._solve_speed(sb, v0, a0, s_free, caps, reach, stage, warm)
         if profile is None:
-            relaxed = sb.relaxed(cfg.speed, np.minimum(fences, path_end))
-            profile = self._solve_speed(relaxed, v0, a0, s_free, caps, stage, relaxed=True)
-            if profile is not None:
-                stage.worse(PlanStatus.RELAXED, "speed QP infeasible with hard actor bounds")
+            # Hard actor bounds moved within reach (fences and the path's end stay), then
+            # every actor bound made soft.
+            keep = np.minimum(fences, path_end)
+            for relaxed, how in (
+                (sb.within_reach(reach.s_min_m, reach.s_max_m, keep), "moved within reach"),
+                (sb.relaxed(cfg.speed, keep, reach.s_min_m, reach.s_max_m), "softened"),
+            ):
+                profile = self._solve_speed(relaxed, v0, a0, s_free, caps, reach, stage, None)
+                if profile is not None:
+                    stage.worse(
+                        PlanStatus.RELAXED,
+                        f"speed QP infeasible with its hard actor bounds; bounds {how}",
+                    )
+                    break
         if profile is None:
-            profile = self._previous_profile(scene, t, v0, times, sb, caps(s_free)[1])
+            profile = self._previous_profile(scene, t, v0, times, sb, caps(s_free, s_free)[1])
             if profile is not None:
                 stage.worse(PlanStatus.FALLBACK_PREVIOUS, "speed QP failed; previous plan reused")
         if profile is None:
+            # Stop before the tightest hard upper bound (fences, path end, actors).
+            within = float(np.min(sb.hard_upper_m[1:]))
             s_stop, v_stop, a_stop, decel = comfortable_stop(
-                v0, a0, cfg.limits, times, stop_within_m=min(stop_line, path_end)
+                v0, a0, cfg.limits, times, stop_within_m=within
             )
             profile = (s_stop, v_stop, a_stop)
             stage.worse(
@@ -332,7 +372,8 @@ class Planner:
                 f"no feasible speed profile; comfortable stop at {decel:.1f} m/s^2",
             )
         trajectory = _compose(path, profile, times)
-        violations = _violations(trajectory, path, sb, caps(trajectory.s_m)[1], cfg, ego)
+        s_done = trajectory.s_m
+        violations = _violations(trajectory, path, sb, caps(s_done, s_done, 0.0)[1], cfg, ego)
         return PlanResult(
             status=stage.status,
             trajectory=trajectory,
@@ -376,8 +417,8 @@ class Planner:
         l_bar = warm if warm is not None else bounds.l_ref_m.copy()
         l_bar = np.clip(l_bar, bounds.lower_m, bounds.upper_m)
         l_bar[0] = l0
-        last: QPResult | None = None
-        solution: FloatArray | None = None
+        accepted: QPResult | None = None
+        status = "failed"
         for _ in range(pc.occupancy_iterations):
             c2, c1 = _occupancy_terms(ref, knots, l_bar, ego.width_m, cost_map, pc)
             data = PathQPData(
@@ -398,29 +439,32 @@ class Planner:
                 w_dddl=pc.w_dddl,
                 w_ref=pc.w_ref,
             )
-            last = self.path_qp.solve(data)
-            stage.add(last, path=True)
-            if not last.status.ok:
+            res = self.path_qp.solve(data)
+            stage.add(res, path=True)
+            status = res.status.value
+            if not (res.status.ok or res.status is QPStatus.MAX_ITER):
                 break
-            l_new = last.x[:n]
+            l_new = res.x[:n]
             if (l_new < bounds.lower_m - _PATH_TOL_M).any() or (
                 l_new > bounds.upper_m + _PATH_TOL_M
             ).any():
-                last = None
+                status = "outside its bounds"
                 break
-            solution = last.x
+            accepted = res
             step = float(np.max(np.abs(l_new - l_bar)))
             l_bar = l_new
             if step < _CONVERGED_M:
                 break
-        if solution is not None and last is not None and last.status.ok:
-            if last.status is QPStatus.OPTIMAL_INACCURATE:
-                stage.worse(PlanStatus.OPTIMAL_INACCURATE, "path QP solved inaccurately")
-            lat = np.clip(solution[:n], bounds.lower_m, bounds.upper_m)
-            dl, ddl = solution[n : 2 * n], solution[2 * n :]
-            return _path_plan(ref, knots, lat, dl, ddl, bounds), None
+        if accepted is not None:
+            if accepted.status is not QPStatus.OPTIMAL:
+                stage.worse(
+                    PlanStatus.OPTIMAL_INACCURATE,
+                    f"path QP {accepted.status.value}; its solution is within the bounds",
+                )
+            x = accepted.x
+            lat = np.clip(x[:n], bounds.lower_m, bounds.upper_m)
+            return _path_plan(ref, knots, lat, x[n : 2 * n], x[2 * n :], bounds), None
         # Fallback: the reference, the ego's offset fading out.
-        status = "failed" if last is None else last.status.value
         blend = max(10.0, 2.0 * ego.v_mps)
         x = np.clip((knots - knots[0]) / blend, 0.0, 1.0)
         lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x))
@@ -473,7 +517,7 @@ class Planner:
             a_max_mps2=lim.a_max_mps2,
             jerk_min_mps3=lim.jerk_min_mps3,
             jerk_max_mps3=lim.jerk_max_mps3,
-            headway_s=sc.headway_s,
+            headway_s=0.0,  # the following distance is in the bounds (lonplan.planning.st)
             w_v=sc.w_v,
             w_a=sc.w_a,
             w_jerk=sc.w_jerk,
@@ -486,34 +530,79 @@ class Planner:
         a0: float,
         s_guess: FloatArray,
         caps: Any,
+        reach: _Reach,
         stage: _Stage,
-        relaxed: bool,
+        warm: QPResult | None,
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-        """(s, v, a) of the speed QP, re-solved once with caps at its own positions."""
+        """(s, v, a) of the speed QP (see the module docstring), or None if it failed.
+
+        An iterate at OSQP's iteration cap is used when it passes the same checks as a
+        solution (OPTIMAL_INACCURATE).
+        """
+        cfg = self.config
         n = len(s_guess)
-        s_at = s_guess
+        if (sb.hard_upper_m[1:] < reach.s_min_m[1:] - _S_TOL_M).any() or (
+            sb.hard_lower_m[1:] > reach.s_max_m[1:] + _S_TOL_M
+        ).any():
+            stage.note("hard s-bounds out of reach within the limits")
+            return None
+
+        # The reference approaches the hard upper bounds and the soft ones of likely actors
+        # (weights of p >= p_hard: hard yields' headway, relaxed hard bounds), not the
+        # path's end (not a stop).
+        end = float(np.max(sb.hard_upper_m[np.isfinite(sb.hard_upper_m)], initial=0.0))
+        likely = sb.w1_upper >= cfg.speed.w_slack_linear * cfg.speed.p_hard
+        upper = np.minimum(sb.hard_upper_m, np.where(likely, sb.soft_upper_m, np.inf))
+        approach_upper = np.where(upper < end - 1e-6, upper, np.inf)
+
+        def reference(s_a: FloatArray, s_b: FloatArray) -> tuple[FloatArray, FloatArray]:
+            v_ref, v_cap = caps(s_a, s_b)
+            decel = cfg.speed.v_ref_decel_mps2
+            return _approach(v_ref, approach_upper, cfg.speed.dt_s, decel), v_cap
+
+        v_ref, v_cap = reference(s_guess, s_guess)
         for attempt in range(2):
-            v_ref, v_cap = caps(s_at)
             data = self._speed_data(sb, v0, a0, v_ref, v_cap)
-            res = self.speed_qp.solve(data)
+            res = self.speed_qp.solve(data, warm if attempt == 0 else None)
             stage.add(res, path=False)
-            if not res.status.ok:
+            if not (res.status.ok or res.status is QPStatus.MAX_ITER):
+                stage.note(f"speed QP {res.status.value} after {res.iterations} iterations")
                 return None
             s, v, a = res.x[:n], res.x[n : 2 * n], res.x[2 * n : 3 * n]
-            if _speed_problems(s, v, a, sb, v_cap, self.config):
+            problems = _speed_problems(s, v, a, sb, v_cap, cfg)
+            if problems:
+                stage.note("speed QP solution rejected: " + problems[0])
                 return None
-            # The caps and reference were read at the guessed positions: read them where the
-            # solution is and solve once more if that changes them.
-            v_ref_here, v_cap_here = caps(s)
-            moved = np.abs(v_ref_here - v_ref).max() > _REREAD_MPS
-            if attempt == 0 and (moved or (v > v_cap_here + _V_TOL_MPS).any()):
-                s_at = s
-                continue
-            break
+            if attempt == 1:
+                break
+            # The caps were read at the guessed positions: where the solution drives faster
+            # than the caps at its own positions, solve again with those.
+            v_ref_here, v_cap_here = reference(s, s)
+            if (v <= v_cap_here + _V_TOL_MPS).all():
+                break
+            v_ref, v_cap = v_ref_here, v_cap_here
         if res.status is QPStatus.OPTIMAL_INACCURATE:
             stage.worse(PlanStatus.OPTIMAL_INACCURATE, "speed QP solved inaccurately")
-        del relaxed
+        elif res.status is QPStatus.MAX_ITER:
+            stage.worse(
+                PlanStatus.OPTIMAL_INACCURATE,
+                f"speed QP stopped at its iteration cap ({res.iterations}); the iterate passed "
+                "the checks",
+            )
+        self._speed_warm = (res, self._cycle_scene_id, self._cycle_time_s)
         return s, np.maximum(v, 0.0), a
+
+    def _shifted_speed_warm_start(self, scene: Scene, t: int) -> QPResult | None:
+        """The last speed solution moved to now, if it is from this scene and recent."""
+        self._cycle_scene_id = scene.scene_id
+        self._cycle_time_s = float(scene.timestamps_s[t])
+        if self._speed_warm is None:
+            return None
+        res, scene_id, time_s = self._speed_warm
+        steps = round((self._cycle_time_s - time_s) / self.config.speed.dt_s)
+        if scene_id != scene.scene_id or not 1 <= steps <= self.config.speed.num_steps // 2:
+            return None
+        return self.speed_qp.shifted(res, steps)
 
     def _previous_profile(
         self,
@@ -616,6 +705,18 @@ def _path_plan(
     )
 
 
+def _interval_min(
+    arc_m: FloatArray, values: FloatArray, lo_m: FloatArray, hi_m: FloatArray
+) -> FloatArray:
+    """(T,) minimum of per-knot values (n,) over the knots in each [lo, hi] (interpolated ends)."""
+    out = np.minimum(np.interp(lo_m, arc_m, values), np.interp(hi_m, arc_m, values))
+    i0 = np.searchsorted(arc_m, lo_m, side="left")
+    i1 = np.searchsorted(arc_m, hi_m, side="right")
+    for k in np.flatnonzero(i1 > i0):
+        out[k] = min(out[k], float(values[i0[k] : i1[k]].min()))
+    return out
+
+
 def _anticipate(v_mps: FloatArray, arc_m: FloatArray, decel_mps2: float) -> FloatArray:
     """Speeds (n,) lowered so that each lower speed ahead is reached at ``decel_mps2``."""
     out = v_mps.copy()
@@ -625,18 +726,60 @@ def _anticipate(v_mps: FloatArray, arc_m: FloatArray, decel_mps2: float) -> Floa
     return out
 
 
-def _hardest_brake_speed(v0: float, a0: float, cfg: PlanConfig, times: FloatArray) -> FloatArray:
-    """(T,) speed of the hardest jerk-limited braking (the lowest speed the QP can reach)."""
+def _approach(
+    v_ref_mps: FloatArray, upper_m: FloatArray, dt_s: float, decel_mps2: float
+) -> FloatArray:
+    """The speed reference (T,) lowered to approach hard upper s-bounds (T,) at ``decel``.
+
+    A forward pass: at each step the reference is at most the bound's own speed plus
+    sqrt(2 decel gap), the gap measured from the reference's own position. A stop fence
+    is approached by a braking ramp, a lead car followed at its speed; the QP's cost then
+    does not fight its hard bounds (which also lets OSQP converge in far fewer iterations).
+    """
+    out = v_ref_mps.copy()
+    finite = np.isfinite(upper_m)
+    if not finite[1:].any():
+        return out
+    upper = np.where(finite, upper_m, np.inf)
+    bound_v = np.zeros(len(upper))
+    both = finite[1:] & finite[:-1]
+    bound_v[:-1][both] = np.maximum(np.diff(upper)[both] / dt_s, 0.0)
+    s = 0.0
+    for k in range(len(out)):
+        if finite[k]:
+            out[k] = min(out[k], bound_v[k] + math.sqrt(2.0 * decel_mps2 * max(upper[k] - s, 0.0)))
+        s += out[k] * dt_s
+    return out
+
+
+@dataclass(frozen=True)
+class _Reach:
+    """(T,) what the limits allow: positions and speeds of the hardest braking, farthest s."""
+
+    s_min_m: FloatArray
+    v_min_mps: FloatArray
+    s_max_m: FloatArray
+
+
+def _reach(v0: float, a0: float, cfg: PlanConfig, n: int) -> _Reach:
+    """Hardest jerk-limited braking and strongest acceleration from (v0, a0)."""
     lim = cfg.limits
-    v = np.empty(len(times))
-    a = a0
-    v[0] = v0
     dt = cfg.speed.dt_s
-    for k in range(len(times) - 1):
-        a_next = max(a + lim.jerk_min_mps3 * dt, lim.a_min_mps2)
-        v[k + 1] = max(v[k] + (a + a_next) / 2 * dt, 0.0)
-        a = a_next
-    return v
+    out = []
+    for a_end, jerk, v_bound in (
+        (lim.a_min_mps2, lim.jerk_min_mps3, 0.0),
+        (lim.a_max_mps2, lim.jerk_max_mps3, lim.v_max_mps),
+    ):
+        s, v = np.zeros(n), np.zeros(n)
+        v[0], a = v0, a0
+        for k in range(n - 1):
+            a_next = max(a + jerk * dt, a_end) if jerk < 0 else min(a + jerk * dt, a_end)
+            v_next = v[k] + (a + a_next) / 2 * dt
+            v[k + 1] = max(v_next, 0.0) if jerk < 0 else min(v_next, max(v_bound, v0))
+            s[k + 1] = s[k] + (v[k] + v[k + 1]) / 2 * dt
+            a = a_next
+        out.append((s, v))
+    return _Reach(out[0][0], out[0][1], out[1][0])
 
 
 def _speed_problems(
@@ -660,6 +803,14 @@ def _speed_problems(
         out.append(
             f"falls behind a hard lower s-bound by {under.max():.2f} m "
             f"at t = {i * cfg.speed.dt_s:.1f} s"
+        )
+    h = cfg.speed.dt_s
+    dv = v[1:] - v[:-1] - h * (a[:-1] + a[1:]) / 2
+    ds = s[1:] - s[:-1] - h * v[:-1] - h * h * a[:-1] / 3 - h * h * a[1:] / 6
+    if np.abs(dv).max() > _V_TOL_MPS or np.abs(ds).max() > _S_TOL_M:
+        out.append(
+            f"inconsistent kinematics (residuals {np.abs(ds).max():.3f} m, "
+            f"{np.abs(dv).max():.3f} m/s)"
         )
     if (v < -_V_TOL_MPS).any():
         out.append(f"negative speed {v.min():.2f} m/s")

@@ -84,8 +84,9 @@ class QPResult:
 
     Attributes:
         status: outcome.
-        x: (n_vars,) the solution (zeros when the solve failed; check ``status``).
-        y: (n_constraints,) its dual variables (zeros when failed), for warm starts.
+        x: (n_vars,) the solution; for MAX_ITER the last iterate (which the caller may
+            check and use); zeros when the solve failed or was infeasible.
+        y: (n_constraints,) its dual variables (likewise), for warm starts.
         objective: the problem's objective at ``x`` (its ``objective`` method; NaN if failed).
         iterations: ADMM iterations.
         solve_time_s: wall-clock time of the update and solve (setup included on the first).
@@ -208,8 +209,9 @@ class _Workspace:
         status = _STATUS.get(res.info.status_val, QPStatus.FAILED)
         x = np.array(res.x, dtype=np.float64, copy=True)
         y = np.array(res.y, dtype=np.float64, copy=True)
-        if not status.ok or x.shape != (n,) or not np.isfinite(x).all():
-            status = QPStatus.FAILED if status.ok else status
+        usable = status.ok or status is QPStatus.MAX_ITER
+        if not usable or x.shape != (n,) or not np.isfinite(x).all() or not np.isfinite(y).all():
+            status = QPStatus.FAILED if usable else status
             x, y = np.zeros(n), np.zeros(m)
         return status, x, y, int(res.info.iter), elapsed, str(res.info.status)
 
@@ -437,6 +439,16 @@ class PathQP:
         return self.last
 
 
+def _shift_block(v: FloatArray, steps: int) -> FloatArray:
+    """A block moved ``steps`` earlier, its last value repeated at the end."""
+    if steps <= 0:
+        return v.copy()
+    out = np.empty_like(v)
+    out[: len(v) - steps] = v[steps:]
+    out[len(v) - steps :] = v[-1]
+    return out
+
+
 # --- speed QP -----------------------------------------------------------------------------
 
 
@@ -605,6 +617,8 @@ class SpeedQP:
         vals += vv
         self._a_values: FloatArray = np.concatenate(vals).astype(np.float64)
         self.num_constraints = r0
+        # Row blocks (lengths), in order, for shifting duals in time.
+        self._row_blocks = [n] * 7 + [n - 1] * 4
         a_pattern = _Sparse(np.concatenate(rows), np.concatenate(cols), (r0, 5 * n))
         self._workspace = _Workspace(p_pattern, a_pattern, solver)
         self.last: QPResult | None = None
@@ -684,6 +698,29 @@ class SpeedQP:
             ]
         )
         return p_values, q, lower, upper
+
+    def shifted(self, result: QPResult, steps: int) -> QPResult:
+        """A solution moved ``steps`` time steps earlier: the warm start of the next cycle.
+
+        Every block of primal and dual variables is shifted (its last value repeated) and
+        the distances re-based to 0 at the new first step.
+        """
+        n = self.num_steps
+        blocks = [_shift_block(result.x[k * n : (k + 1) * n], steps) for k in range(5)]
+        blocks[0] = blocks[0] - blocks[0][0]
+        duals, start = [], 0
+        for length in self._row_blocks:
+            duals.append(_shift_block(result.y[start : start + length], steps))
+            start += length
+        return QPResult(
+            result.status,
+            np.concatenate(blocks),
+            np.concatenate(duals),
+            float("nan"),
+            0,
+            0.0,
+            "shifted",
+        )
 
     def solve(self, data: SpeedQPData, warm: QPResult | None = None) -> QPResult:
         """Solve an instance.

@@ -1,7 +1,8 @@
 """The ego's reference line: a Frenet frame along its route lanes, with the drivable corridor.
 
 Route. On recorded logs the route is read from the SDV's own future (:func:`route_from_log`):
-the lane under the SDV now, then, step by step, the successor lanes its future positions lie
+the lane under the SDV now (or the nearest within 3 m in its direction, where it is
+between lane polygons), then, step by step, the successor lanes its future positions lie
 in (found by a short walk along successors, so that skipped short lanes are kept), then the
 straightest successors until the route is long enough. A lane change in the log keeps the
 route on the original chain; the corridor (below) includes the neighbour lanes, so the path
@@ -30,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 from scipy.spatial import cKDTree
 
 from lonplan.errors import MapError, SceneError
@@ -47,6 +49,7 @@ _ROUTE_WALK_DEPTH = 4
 _CORRIDOR_MAX_OFFSET_M = 20.0
 _CURVATURE_SMOOTHING_M = 3.0
 _JOINT_SLACK_M = 0.3
+_NEAR_LANE_M = 3.0  # an SDV on no lane polygon starts on a lane within this
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,11 +296,15 @@ def _corridor(
     return np.maximum(left, 0.5), np.minimum(right, -0.5)
 
 
-def _lanes_at(lane_map: LaneMap, xy: FloatArray, heading: float) -> list[str]:
-    """Vehicle lanes whose polygon holds the point and whose direction matches the heading."""
-    import shapely
-
-    hits = lane_map.tree.query(shapely.Point(float(xy[0]), float(xy[1])), predicate="intersects")
+def _lanes_at(
+    lane_map: LaneMap, xy: FloatArray, heading: float, radius_m: float = 0.0
+) -> list[str]:
+    """Vehicle lanes within ``radius_m`` of the point whose direction matches the heading."""
+    point = shapely.Point(float(xy[0]), float(xy[1]))
+    if radius_m > 0:
+        hits = lane_map.tree.query(point, predicate="dwithin", distance=radius_m)
+    else:
+        hits = lane_map.tree.query(point, predicate="intersects")
     out = []
     for i in np.asarray(hits, dtype=np.int64):
         lane = lane_map.lanes[lane_map.lane_ids[i]]
@@ -364,6 +371,8 @@ def route_from_log(scene: Scene, t_index: int, min_length_m: float = 200.0) -> t
         raise SceneError(f"scene {scene.scene_id!r}: the SDV is not observed at t_index {t}")
     lane_map = scene.map
     here = _lanes_at(lane_map, track.xy_m[t], float(track.heading_rad[t]))
+    if not here:  # between lane polygons (junctions): the nearest lanes in its direction
+        here = _lanes_at(lane_map, track.xy_m[t], float(track.heading_rad[t]), _NEAR_LANE_M)
     if not here:
         raise SceneError(
             f"scene {scene.scene_id!r}: the SDV at {track.xy_m[t].round(2).tolist()} "

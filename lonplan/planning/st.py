@@ -15,24 +15,34 @@ Decision rule (no DP; decided once per footprint, before the QP):
   ``s_hi(0) >= -L/2``): a car beside the ego, brushing its corridor margin. The speed QP
   cannot resolve it (neither behind nor ahead is reachable); it is left to the path QP's
   occupancy cost.
-- IGNORE: every part of the footprint lies behind the ego's rear (``s_hi < -L/2``), or the
-  trajectory's probability is below ``p_ignore``.
 - OVERTAKE: the ego's free profile (jerk-limited acceleration towards v_ref, no actors)
   stays ahead of the footprint by twice the minimum gap at every time the footprint
-  exists: the ego would pass first without speeding up. Constraint ``s(t) >= s_hi(t) + L/2
-  + min_gap``.
-- YIELD: otherwise. Constraint ``s(t) <= s_lo(t) - L/2 - min_gap`` at the footprint's
-  times; since v >= 0 this also keeps the ego behind it before it arrives.
+  exists: the ego would pass first without speeding up (a crossing behind it, a slower
+  car that merges in behind it). Constraint ``s(t) >= s_hi(t) + L/2 + min_gap``.
+- IGNORE: otherwise, a footprint that first appears behind the free profile's rear
+  (``s_hi < s_free - L/2`` there) is a follower that would catch up from behind: it is
+  its to yield. Also trajectories with probability below ``p_ignore``.
+- A hard OVERTAKE that conflicts with the other hard bounds (a yield, a fence, the path's
+  end) or lies beyond the strongest acceleration becomes a YIELD.
+- YIELD: otherwise. Constraint ``s(t) <= max(0, s_lo(t) - L/2 - min_gap)`` at the
+  footprint's times (never behind where the ego is: a stopped ego waits in place); since
+  v >= 0 this also keeps the ego behind it before it arrives.
 
 Hard or soft. A trajectory with probability >= ``p_hard`` is a hard bound; below, a soft
 one whose slack costs ``p (w_slack sigma^2 + w_slack_linear sigma)``. Every yield also adds
-the following headway softly: ``s + headway v <= s_lo - L/2 - min_gap`` (weight p, 1 for hard
-ones). Per time step the QP has one soft upper and one soft lower row: the tightest soft
-bound at that step and the probability of the actor that set it.
+the following distance softly, on the actor's speed along the ego's path ``v_a`` (the
+footprint's rear's): ``s <= s_lo - L/2 - min_gap - headway v_a`` (weight p, 1 for hard
+ones). A headway on the ego's own speed (``s + headway v``, a row coefficient) made OSQP
+need thousands of iterations whenever it was active (close cut-ins, emergency braking);
+on the actor's speed the bound is a number. Per time step the QP has one soft upper and one
+soft lower row: the tightest soft bound at that step and the probability of the actor that
+set it; soft bounds never ask for more than the hardest braking (or strongest acceleration)
+reaches. The footprints' time step is the speed QP's (0.1 s).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -45,6 +55,8 @@ from lonplan.planning.result import Decision
 from lonplan.timing import TimedTrajectory
 
 _MIN_WEIGHT = 1e-2  # slack weight floor (times w_slack) where a row binds nothing
+_REACH_MARGIN_M = 0.1
+_RELAX_MARGIN_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,6 +106,7 @@ class STFootprint:
         probability: the trajectory's probability.
         present: (T,) the footprint exists at the speed QP's step.
         s_lo_m / s_hi_m: (T,) its arc-length range on the ego's path (NaN where absent).
+        dt_s: the time step of the samples.
     """
 
     actor_id: str
@@ -102,6 +115,7 @@ class STFootprint:
     present: np.ndarray = field(repr=False)
     s_lo_m: FloatArray = field(repr=False)
     s_hi_m: FloatArray = field(repr=False)
+    dt_s: float = 0.1
 
 
 def _poses(traj: TimedTrajectory, times_s: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -182,6 +196,7 @@ def st_footprints(
                         present,
                         np.where(present, lo, np.nan),
                         np.where(present, hi, np.nan),
+                        float(times_s[1] - times_s[0]) if len(times_s) > 1 else 0.1,
                     )
                 )
     return out
@@ -235,7 +250,7 @@ class SpeedBounds:
 
     Attributes:
         hard_lower_m / hard_upper_m: hard bounds (``-inf`` / ``inf`` where none).
-        soft_lower_m / soft_upper_m: soft bounds (the upper one with the headway term).
+        soft_lower_m / soft_upper_m: soft bounds (the upper one at the following distance).
         w2_lower / w2_upper / w1_lower / w1_upper: slack weights.
         decisions: (actor id, trajectory index) -> decision.
     """
@@ -250,10 +265,49 @@ class SpeedBounds:
     w1_upper: FloatArray = field(repr=False)
     decisions: dict[tuple[str, int], Decision]
 
-    def relaxed(self, config: SpeedQPConfig, keep_upper_m: FloatArray) -> SpeedBounds:
+    def soft_within_reach(
+        self, s_min_m: FloatArray | None, s_max_m: FloatArray | None
+    ) -> SpeedBounds:
+        """Soft bounds that never ask for more than the limits reach (0.1 m margin).
+
+        ``s_min_m`` / ``s_max_m`` (T,): positions of the hardest braking and the strongest
+        acceleration. The slack then holds only what the ego can avoid.
+        """
+        up, lo = self.soft_upper_m.copy(), self.soft_lower_m.copy()
+        if s_min_m is not None:
+            up[1:] = np.maximum(up[1:], s_min_m[1:] + _REACH_MARGIN_M)
+        if s_max_m is not None:
+            lo[1:] = np.minimum(lo[1:], s_max_m[1:] - _REACH_MARGIN_M)
+        return dataclasses.replace(self, soft_upper_m=up, soft_lower_m=lo)
+
+    def within_reach(
+        self, s_min_m: FloatArray, s_max_m: FloatArray, keep_upper_m: FloatArray
+    ) -> SpeedBounds:
+        """Hard actor bounds moved to what the limits reach (the RELAXED problem).
+
+        Upper bounds rise to the hardest braking's positions ``s_min_m`` (T,) plus 1 m,
+        never past ``keep_upper_m`` (T,: stop fences and the path's end, which stay);
+        lower bounds fall to the strongest acceleration's ``s_max_m`` (T,) minus 1 m. The
+        metre leaves the QP room (its discretization brakes a little differently from
+        :func:`lonplan.planning.planner` 's reach profile).
+        """
+        up = self.hard_upper_m.copy()
+        lo = self.hard_lower_m.copy()
+        up[1:] = np.maximum(up[1:], np.minimum(s_min_m[1:] + _RELAX_MARGIN_M, keep_upper_m[1:]))
+        lo[1:] = np.minimum(lo[1:], s_max_m[1:] - _RELAX_MARGIN_M)
+        return dataclasses.replace(self, hard_upper_m=up, hard_lower_m=lo)
+
+    def relaxed(
+        self,
+        config: SpeedQPConfig,
+        keep_upper_m: FloatArray,
+        s_min_m: FloatArray | None = None,
+        s_max_m: FloatArray | None = None,
+    ) -> SpeedBounds:
         """The hard actor bounds moved to the soft rows (weight ``relax_weight``).
 
-        ``keep_upper_m`` (T,): the hard upper bounds that stay (stop fences, path end).
+        ``keep_upper_m`` (T,): the hard upper bounds that stay (stop fences, path end). The
+        soft rows are then kept within reach (:meth:`soft_within_reach`).
         """
         w2 = config.w_slack * config.relax_weight
         w1 = config.w_slack_linear * config.relax_weight
@@ -265,7 +319,7 @@ class SpeedBounds:
         soft_lo = np.where(
             hard_lo, np.maximum(self.soft_lower_m, self.hard_lower_m), self.soft_lower_m
         )
-        return SpeedBounds(
+        out = SpeedBounds(
             hard_lower_m=np.full_like(self.hard_lower_m, -np.inf),
             hard_upper_m=keep_upper_m.copy(),
             soft_lower_m=soft_lo,
@@ -276,6 +330,37 @@ class SpeedBounds:
             w1_upper=np.where(hard_up, w1, self.w1_upper),
             decisions=self.decisions,
         )
+        return out.soft_within_reach(s_min_m, s_max_m)
+
+
+def _footprint_speed(fp: STFootprint) -> FloatArray:
+    """(T,) speed of a footprint's rear along the ego's path (>= 0; 0 where absent)."""
+    t = np.flatnonzero(fp.present)
+    out = np.zeros(len(fp.present))
+    if len(t) >= 2:
+        out[t] = np.maximum(np.gradient(fp.s_lo_m[t], t * fp.dt_s), 0.0)
+    return out
+
+
+def _decide(
+    fp: STFootprint, s_free_m: FloatArray, half: float, config: SpeedQPConfig, force_yield: bool
+) -> tuple[Decision, np.ndarray]:
+    """One footprint's decision and the steps (T,) it constrains (see the module docstring)."""
+    m = fp.present.copy()
+    if fp.probability < config.p_ignore:
+        return Decision.IGNORE, m
+    if m[0] and fp.s_lo_m[0] <= half and fp.s_hi_m[0] >= -half:
+        return Decision.ALONGSIDE, m
+    m[0] = False
+    if not m.any():
+        return Decision.IGNORE, m
+    ahead = s_free_m[m] - half - 2 * config.min_gap_m >= fp.s_hi_m[m]
+    if ahead.all() and not force_yield:
+        return Decision.OVERTAKE, m
+    first = int(np.argmax(m))
+    if not ahead.all() and fp.s_hi_m[first] < s_free_m[first] - half:
+        return Decision.IGNORE, m  # a follower catching up from behind
+    return Decision.YIELD, m
 
 
 def speed_bounds(
@@ -285,8 +370,14 @@ def speed_bounds(
     fences_upper_m: FloatArray,
     path_end_m: float,
     config: SpeedQPConfig,
+    s_max_m: FloatArray | None = None,
+    s_min_m: FloatArray | None = None,
 ) -> SpeedBounds:
     """Decide every footprint and assemble the QP's s-bounds (see the module docstring).
+
+    A hard OVERTAKE whose bound cannot be met (above a hard upper bound of the other
+    decisions at some step, or beyond ``s_max_m``) is turned into a YIELD, and the bounds
+    assembled again.
 
     Args:
         footprints: from :func:`st_footprints`.
@@ -296,7 +387,32 @@ def speed_bounds(
             headway added softly).
         path_end_m: the ego's center must stay at or before this (hard).
         config: the speed QP's configuration.
+        s_max_m: (T,) the farthest the ego can be (strongest acceleration), if known.
+        s_min_m: (T,) the nearest the ego can be (hardest braking), if known: a soft upper
+            bound never asks for less, nor a soft lower bound for more than ``s_max_m``
+            (:meth:`SpeedBounds.soft_within_reach`).
     """
+    force: set[tuple[str, int]] = set()
+    while True:
+        out, conflicts = _assemble(
+            footprints, s_free_m, ego_length_m, fences_upper_m, path_end_m, config, force, s_max_m
+        )
+        if not conflicts:
+            break
+        force |= conflicts
+    return out.soft_within_reach(s_min_m, s_max_m)
+
+
+def _assemble(
+    footprints: list[STFootprint],
+    s_free_m: FloatArray,
+    ego_length_m: float,
+    fences_upper_m: FloatArray,
+    path_end_m: float,
+    config: SpeedQPConfig,
+    force_yield: set[tuple[str, int]],
+    s_max_m: FloatArray | None,
+) -> tuple[SpeedBounds, set[tuple[str, int]]]:
     n = len(s_free_m)
     half = ego_length_m / 2
     gap = config.min_gap_m
@@ -307,45 +423,43 @@ def speed_bounds(
     p_up = np.where(np.isfinite(soft_up), 1.0, _MIN_WEIGHT)
     p_lo = np.full(n, _MIN_WEIGHT)
     decisions: dict[tuple[str, int], Decision] = {}
+    overtakes: list[tuple[tuple[str, int], FloatArray]] = []
     for fp in footprints:
         key = (fp.actor_id, fp.index)
-        if fp.probability < config.p_ignore:
-            decisions[key] = Decision.IGNORE
-            continue
-        m = fp.present.copy()
-        if m[0] and fp.s_lo_m[0] <= half and fp.s_hi_m[0] >= -half:
-            decisions[key] = Decision.ALONGSIDE
-            continue
-        if (fp.s_hi_m[m] < -half).all():
-            decisions[key] = Decision.IGNORE
-            continue
-        m[0] = False
-        if not m.any():
-            decisions[key] = Decision.IGNORE
-            continue
+        decision, m = _decide(fp, s_free_m, half, config, key in force_yield)
+        decisions[key] = decision
         hard = fp.probability >= config.p_hard
         weight = 1.0 if hard else fp.probability
-        ahead = s_free_m[m] - half - 2 * gap >= fp.s_hi_m[m]
-        if ahead.all():
-            decisions[key] = Decision.OVERTAKE
+        if decision is Decision.OVERTAKE:
             bound = np.full(n, -np.inf)
             bound[m] = fp.s_hi_m[m] + half + gap
             if hard:
                 hard_lo = np.maximum(hard_lo, bound)
+                overtakes.append((key, bound))
             else:
                 tighter = bound > soft_lo
                 soft_lo = np.where(tighter, bound, soft_lo)
                 p_lo = np.where(tighter, weight, p_lo)
-            continue
-        decisions[key] = Decision.YIELD
-        bound = np.full(n, np.inf)
-        bound[m] = fp.s_lo_m[m] - half - gap
-        if hard:
-            hard_up = np.minimum(hard_up, bound)
-        tighter = bound < soft_up
-        soft_up = np.where(tighter, bound, soft_up)
-        p_up = np.where(tighter, weight, p_up)
-    return SpeedBounds(
+        elif decision is Decision.YIELD:
+            bound = np.full(n, np.inf)
+            bound[m] = np.maximum(fp.s_lo_m[m] - half - gap, 0.0)
+            if hard:
+                hard_up = np.minimum(hard_up, bound)
+            follow = np.full(n, np.inf)
+            follow[m] = np.maximum(bound[m] - config.headway_s * _footprint_speed(fp)[m], 0.0)
+            tighter = follow < soft_up
+            soft_up = np.where(tighter, follow, soft_up)
+            p_up = np.where(tighter, weight, p_up)
+    reach = np.full(n, np.inf) if s_max_m is None else s_max_m
+    # s never decreases, so s(t) <= U(t') for every later t' and s(t) >= L(t') for every
+    # earlier t': the hulls have the same feasible set, without gaps or pulses (a footprint
+    # flickering at the corridor's edge), which OSQP converges on far faster.
+    hard_up = np.minimum.accumulate(hard_up[::-1])[::-1]
+    hard_lo = np.maximum.accumulate(hard_lo)
+    conflicts = {
+        key for key, bound in overtakes if (bound[1:] > np.minimum(hard_up, reach)[1:]).any()
+    }
+    bounds = SpeedBounds(
         hard_lower_m=hard_lo,
         hard_upper_m=hard_up,
         soft_lower_m=soft_lo,
@@ -356,3 +470,4 @@ def speed_bounds(
         w1_upper=config.w_slack_linear * p_up,
         decisions=decisions,
     )
+    return bounds, conflicts

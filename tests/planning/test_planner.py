@@ -65,7 +65,7 @@ def test_follows_a_lead_car_in_its_lane_without_swerving(lead_y):
     tr = result.trajectory
     assert np.abs(tr.l_m).max() < 0.3  # the occupancy is soft: no lane change, no swerve
     assert np.abs(result.path.l_m).max() < 0.3
-    assert tr.v_mps[-1] < 8.0 and (np.diff(tr.v_mps[:20]) <= 1e-6).all()  # slows down
+    assert tr.v_mps[-1] < 8.0 and tr.v_mps.max() < EGO_V + 0.1  # slows down behind it
     gap = traj.xy_m[: tr.num_steps, 0] - tr.xy_m[:, 0] - 4.5
     assert gap.min() >= PLAN_DEFAULT.speed.min_gap_m - 0.05
     assert_sane(result)
