@@ -36,6 +36,10 @@ Benchmarks:
   velocity, and the scoring alone): predictions, 150 x 150 grids (N = 1000 Monte Carlo
   samples for mixtures), ground truth and metrics, as actor-frames per second; no reference
   (``benchmarks/evaluation_bench.py``).
+- ``planning``: the ego planner replaying AV2 logs at 10 Hz (constant-velocity cost maps):
+  every path and speed QP solve in the kept, warm-started OSQP workspaces (p50 / p99 in the
+  notes, and the same instances solved cold) against their cvxpy formulations on a subset,
+  objectives checked to agree; and the planning cycle (``benchmarks/planning_bench.py``).
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ from benchmarks import (
     evaluation_bench,
     load_scenes,
     paths_cells_labels,
+    planning_bench,
     timing_bench,
 )
 from benchmarks.common import Settings
@@ -64,5 +69,6 @@ BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
     timing_bench.NAME: timing_bench.run,
     costmap_bench.NAME: costmap_bench.run,
     evaluation_bench.NAME: evaluation_bench.run,
+    planning_bench.NAME: planning_bench.run,
 }
 """Benchmark name -> function running it (one row per case; notes on skipped cases)."""

@@ -114,12 +114,19 @@ def lateral_bounds(
     decisions: dict[str, Decision] = {}
     fences: dict[str, float] = {}
     boxes = []
-    for actor in actors:
-        corners = box_corners(
-            actor.xy_m[None], np.array([actor.heading_rad]), actor.length_m, actor.width_m
-        )[0]
-        s, lat = ref.project(corners)
-        boxes.append((float(s.min()), float(s.max()), float(lat.min()), float(lat.max()), actor))
+    if actors:
+        corners = np.concatenate(
+            [
+                box_corners(a.xy_m[None], np.array([a.heading_rad]), a.length_m, a.width_m)
+                for a in actors
+            ]
+        )
+        s_all, l_all = ref.project(corners.reshape(-1, 2))
+        s_all, l_all = s_all.reshape(-1, 4), l_all.reshape(-1, 4)
+        for actor, s, lat in zip(actors, s_all, l_all, strict=True):
+            boxes.append(
+                (float(s.min()), float(s.max()), float(lat.min()), float(lat.max()), actor)
+            )
     for s_lo, s_hi, l_lo, l_hi, actor in sorted(boxes, key=lambda b: b[0]):
         window = (knots_s_m >= s_lo - reach) & (knots_s_m <= s_hi + reach)
         window[0] = False  # the ego's own knot is fixed

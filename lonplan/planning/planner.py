@@ -183,6 +183,7 @@ class Planner:
         self._speed_warm: tuple[QPResult, str, float] | None = None
         self._cycle_scene_id = ""
         self._cycle_time_s = math.nan
+        self._route_lanes_cache: tuple[Scene | None, dict[int, set[str]]] = (None, {})
         self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
 
     def reset(self) -> None:
@@ -238,7 +239,9 @@ class Planner:
             t = scene.check_t_index(t_index)
         ego = EgoState.from_scene(scene, t)
         if route_lanes is None:
-            route = route_from_log(scene, t, cfg.path.length_m + 50.0)
+            if self._route_lanes_cache[0] is not scene:
+                self._route_lanes_cache = (scene, {})
+            route = route_from_log(scene, t, cfg.path.length_m + 50.0, self._route_lanes_cache[1])
         elif isinstance(route_lanes, str):
             raise MapError(
                 f"route_lanes must be a sequence of lane ids, got the string {route_lanes!r}"
@@ -742,8 +745,8 @@ def _approach(
         return out
     upper = np.where(finite, upper_m, np.inf)
     bound_v = np.zeros(len(upper))
-    both = finite[1:] & finite[:-1]
-    bound_v[:-1][both] = np.maximum(np.diff(upper)[both] / dt_s, 0.0)
+    both = np.flatnonzero(finite[1:] & finite[:-1])
+    bound_v[both] = np.maximum((upper[both + 1] - upper[both]) / dt_s, 0.0)
     s = 0.0
     for k in range(len(out)):
         if finite[k]:

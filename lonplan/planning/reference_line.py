@@ -351,7 +351,12 @@ def _straightest_successor(lane_map: LaneMap, lane: Lane) -> str | None:
     return min(lane.successors, key=turn)
 
 
-def route_from_log(scene: Scene, t_index: int, min_length_m: float = 200.0) -> tuple[str, ...]:
+def route_from_log(
+    scene: Scene,
+    t_index: int,
+    min_length_m: float = 200.0,
+    lanes_cache: dict[int, set[str]] | None = None,
+) -> tuple[str, ...]:
     """The SDV's route lanes from its recorded future (see the module docstring).
 
     Args:
@@ -359,6 +364,8 @@ def route_from_log(scene: Scene, t_index: int, min_length_m: float = 200.0) -> t
         t_index: the current step.
         min_length_m: the route is extended along the straightest successors until it
             reaches this far past the SDV (or the map ends).
+        lanes_cache: step -> lanes under the SDV at that step, kept by the caller across
+            calls on the same scene (the planner replaying a log).
 
     Raises:
         SceneError: no SDV, the SDV is not observed at ``t_index`` or is on no lane.
@@ -380,11 +387,14 @@ def route_from_log(scene: Scene, t_index: int, min_length_m: float = 200.0) -> t
         )
     xy0 = track.xy_m[t]
     current = min(here, key=lambda lid: _lateral_distance(lane_map.lanes[lid], xy0))
-    future = [
-        set(_lanes_at(lane_map, track.xy_m[k], float(track.heading_rad[k])))
-        for k in range(t + 1, scene.num_steps)
-        if track.valid[k]
-    ]
+    cache = {} if lanes_cache is None else lanes_cache
+    future = []
+    for k in range(t + 1, scene.num_steps):
+        if not track.valid[k]:
+            continue
+        if k not in cache:
+            cache[k] = set(_lanes_at(lane_map, track.xy_m[k], float(track.heading_rad[k])))
+        future.append(cache[k])
     # Where lanes overlap (a fork's first metres), the lane holding more of the future wins.
     votes = Counter(lane_id for cands in future for lane_id in cands)
     route = [current]

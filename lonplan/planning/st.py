@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lonplan.geometry import FloatArray, box_corners
+from lonplan.geometry import FloatArray
 from lonplan.planning.config import SpeedQPConfig, VehicleLimits
 from lonplan.planning.result import Decision
 from lonplan.timing import TimedTrajectory
@@ -121,9 +121,17 @@ class STFootprint:
 def _poses(traj: TimedTrajectory, times_s: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """Interpolated (T,2) centers, (T,) headings and (T,) validity at the QP's times."""
     t = traj.t_s - traj.t_s[0]
+    n = len(times_s)
+    valid = times_s <= t[-1] + 1e-9
+    same_grid = (  # t_s is evenly spaced (TimedTrajectory): two samples tell
+        len(t) >= n
+        and abs(t[n - 1] - times_s[-1]) < 1e-9
+        and (n < 2 or abs(t[1] - times_s[1]) < 1e-9)
+    )
+    if same_grid:
+        return traj.xy_m[:n], traj.heading_rad[:n], valid
     xy = np.stack([np.interp(times_s, t, traj.xy_m[:, k]) for k in range(2)], axis=1)
     heading = np.interp(times_s, t, np.unwrap(traj.heading_rad))
-    valid = times_s <= t[-1] + 1e-9
     return xy, heading, valid
 
 
@@ -162,44 +170,80 @@ def st_footprints(
         half_width_m: half width of the ego's corridor (its half width plus the margin).
         skip: actor ids left out (the SDV, static actors handled as bounds or fences).
     """
-    out = []
-    reach = path.length_m
+    n = len(times_s)
+    dt = float(times_s[1] - times_s[0]) if n > 1 else 0.1
+    owners: list[tuple[str, int, float]] = []  # per trajectory
+    rows: list[int] = []  # per profile: its trajectory
+    xy, heading, valid, size = [], [], [], []
     for actor_id, trajs in trajectories.items():
         if actor_id in skip:
             continue
         for index, traj in enumerate(trajs):
-            lo = np.full(len(times_s), np.inf)
-            hi = np.full(len(times_s), -np.inf)
+            owners.append((actor_id, index, float(traj.probability)))
             for prof in (traj, traj.early, traj.late):
                 if prof is None:
                     continue
-                xy, heading, valid = _poses(prof, times_s)
-                radius = np.hypot(prof.length_m, prof.width_m) / 2 + half_width_m
-                dist, _ = path._tree.query(xy)
-                near = valid & (np.asarray(dist) <= radius + 1.0)
-                if not near.any():
-                    continue
-                corners = box_corners(xy[near], heading[near], prof.length_m, prof.width_m)
-                s, off = path.project(corners)
-                p_lo, p_hi, hit = _clip_to_strip(s, off, half_width_m)
-                hit &= (p_hi >= -reach) & (p_lo <= reach)
-                idx = np.flatnonzero(near)[hit]
-                lo[idx] = np.minimum(lo[idx], p_lo[hit])
-                hi[idx] = np.maximum(hi[idx], p_hi[hit])
-            present = np.isfinite(lo)
-            if present.any():
-                out.append(
-                    STFootprint(
-                        actor_id,
-                        index,
-                        float(traj.probability),
-                        present,
-                        np.where(present, lo, np.nan),
-                        np.where(present, hi, np.nan),
-                        float(times_s[1] - times_s[0]) if len(times_s) > 1 else 0.1,
-                    )
+                p_xy, p_heading, p_valid = _poses(prof, times_s)
+                xy.append(p_xy)
+                heading.append(p_heading)
+                valid.append(p_valid)
+                size.append((prof.length_m, prof.width_m))
+                rows.append(len(owners) - 1)
+    if not owners:
+        return []
+    # All profiles' poses at once (P, T): those near the path are clipped to its corridor.
+    xy_a, heading_a, valid_a = np.stack(xy), np.stack(heading), np.stack(valid)
+    sizes = np.asarray(size)
+    dist, _ = path._tree.query(xy_a.reshape(-1, 2))
+    radius = np.hypot(sizes[:, 0], sizes[:, 1]) / 2 + half_width_m + 1.0
+    near = valid_a & (np.asarray(dist).reshape(valid_a.shape) <= radius[:, None])
+    lo = np.full((len(owners), n), np.inf)
+    hi = np.full((len(owners), n), -np.inf)
+    p_idx, t_idx = np.nonzero(near)
+    if len(p_idx):
+        corners = _boxes(
+            xy_a[p_idx, t_idx], heading_a[p_idx, t_idx], sizes[p_idx, 0], sizes[p_idx, 1]
+        )
+        s, off = path.project(corners)
+        p_lo, p_hi, hit = _clip_to_strip(s, off, half_width_m)
+        hit &= (p_hi >= -path.length_m) & (p_lo <= path.length_m)
+        owner = np.asarray(rows)[p_idx[hit]]
+        np.minimum.at(lo, (owner, t_idx[hit]), p_lo[hit])
+        np.maximum.at(hi, (owner, t_idx[hit]), p_hi[hit])
+    out = []
+    for k, (actor_id, index, probability) in enumerate(owners):
+        present = np.isfinite(lo[k])
+        if present.any():
+            out.append(
+                STFootprint(
+                    actor_id,
+                    index,
+                    probability,
+                    present,
+                    np.where(present, lo[k], np.nan),
+                    np.where(present, hi[k], np.nan),
+                    dt,
                 )
+            )
     return out
+
+
+def _boxes(
+    center_m: FloatArray, heading_rad: FloatArray, length_m: FloatArray, width_m: FloatArray
+) -> FloatArray:
+    """Corners (N,4,2) of boxes with per-box sizes (N,) (order of :func:`box_corners`)."""
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    forward = np.stack([c, s], axis=-1) * (length_m / 2.0)[:, None]
+    left = np.stack([-s, c], axis=-1) * (width_m / 2.0)[:, None]
+    return np.stack(
+        [
+            center_m + forward + left,
+            center_m - forward + left,
+            center_m - forward - left,
+            center_m + forward - left,
+        ],
+        axis=-2,
+    )
 
 
 def free_profile(
