@@ -33,11 +33,19 @@ __version__ = "0.1.0"
 _LAZY = {"load_model", "predict", "predict_all"}  # torch-backed: imported on first use
 
 
+# The planner (osqp, scipy.spatial: ~0.7 s to import) on first use as well.
+_LAZY_PLANNING = {"plan", "PlanConfig", "PlanResult", "PlanStatus"}
+
+
 def __getattr__(name: str) -> object:
     if name in _LAZY:
         from lonplan.models import inference
 
         return getattr(inference, name)
+    if name in _LAZY_PLANNING:
+        from lonplan import planning
+
+        return getattr(planning, name)
     raise AttributeError(f"module 'lonplan' has no attribute {name!r}")
 
 
@@ -60,6 +68,9 @@ __all__ = [
     "MapWarning",
     "PathConfig",
     "PathOccupancy",
+    "PlanConfig",
+    "PlanResult",
+    "PlanStatus",
     "Scene",
     "SceneError",
     "SceneWarning",
@@ -74,6 +85,7 @@ __all__ = [
     "load_scenes",
     "most_likely_paths",
     "occupancy_labels",
+    "plan",
     "predict",
     "predict_all",
 ]
