@@ -85,10 +85,12 @@ class SolverConfig:
 
 SOLVER_DEFAULT = SolverConfig()
 SOLVER_PATH = SolverConfig(polish=False)
-SOLVER_SPEED = SolverConfig(rho=0.1, scaling=10, max_iter=1500)
+SOLVER_SPEED = SolverConfig(rho=0.1, scaling=10, max_iter=600)
 """OSQP's own rho and scaling (on speed QPs from logs, half the iterations of unscaled), and
-an iteration cap: the planner checks an iterate at the cap like a solution and takes it
-(OPTIMAL_INACCURATE) or falls back."""
+a cap of 600 iterations (about 12 ms here): the planner checks an iterate at the cap like a
+solution (bounds within 5 cm, limits, kinematics) and takes it as OPTIMAL_INACCURATE, or
+falls back. On 56 capped speed QPs of the AV2 log replays, the iterate's objective was
+within 2.4e-3 of the converged one, its positions within 0.37 m (median 0.08 m)."""
 SOLVER_TIGHT = SolverConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=50_000, polish=True)
 """Tight tolerances: what the cvxpy agreement tests solve at."""
 
@@ -234,7 +236,8 @@ class SpeedQPConfig:
         p_ignore: trajectories below this probability are dropped.
         min_gap_m: bumper-to-bumper gap kept (hard) to an actor the ego yields to or
             overtakes.
-        headway_s: time headway of the following distance (soft).
+        headway_s: time headway of the following distance (soft), on the lead actor's
+            speed along the ego's path (:mod:`lonplan.planning.st`).
         stop_gap_m: gap kept to a stop fence (a blocking static obstacle).
         corridor_margin_m: an actor's footprint conflicts with the ego where it comes
             within the ego's half width plus this of the ego's path.

@@ -25,14 +25,17 @@ A cycle (:meth:`Planner.plan`):
    the caps at its own positions, the QP is solved once more with the values read there.
    The reference also approaches the hard upper bounds and the following distance of
    likely actors (:func:`_approach`), so that the cost does not fight the bounds.
-4. Fallback chain, each step validated before it is accepted: path QP failed -> the
-   reference itself (the ego's offset fading to 0), if it respects the hard lateral bounds
-   (FALLBACK_REFERENCE) -> speed QP failed -> the speed QP with its hard actor constraints
-   softened (RELAXED) -> the previous plan's speed profile shifted to now, if it is recent,
-   matches the ego's speed and respects the hard bounds (FALLBACK_PREVIOUS) -> a jerk-limited
-   comfortable stop (FALLBACK_STOP; :func:`comfortable_stop`), along the path if it
-   exists, else along the reference, ending before any stop fence where the emergency
-   deceleration allows.
+4. Fallback chain, each step validated before it is accepted (an OSQP iterate stopped at
+   the iteration cap is accepted when it passes the same checks: OPTIMAL_INACCURATE): path
+   QP failed -> the reference itself (the ego's offset fading to 0), if it respects the
+   hard lateral bounds (FALLBACK_REFERENCE; else the ego stops before the first violation)
+   -> speed QP infeasible (hard bounds out of the limits' reach are detected before OSQP
+   is called) -> RELAXED: the hard actor bounds moved within the hardest braking's reach,
+   then, if that fails too, softened (stop fences and the path's end stay hard) -> the
+   previous plan's speed profile shifted to now, if it is recent, matches the ego's speed
+   and respects the hard bounds (FALLBACK_PREVIOUS) -> a jerk-limited comfortable stop
+   (FALLBACK_STOP; :func:`comfortable_stop`) along the path, ending before the tightest
+   hard upper bound where the emergency deceleration allows.
 5. The output is checked (finite, limits, hard bounds); whatever it does not respect is
    listed in ``PlanResult.violations`` (never silently).
 
@@ -48,7 +51,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -912,11 +915,3 @@ def plan(
     elif config is not None and config != planner.config:
         raise ConfigError("plan(): config differs from planner.config; pass one of them")
     return planner.plan(scene, t_index, predictor, route_lanes, cost_map)
-
-
-def decisions_by_kind(result: PlanResult) -> Mapping[Decision, list[str]]:
-    """Actor ids grouped by decision (for summaries)."""
-    out: dict[Decision, list[str]] = {}
-    for actor_id, decision in result.decisions.items():
-        out.setdefault(decision, []).append(actor_id)
-    return out

@@ -17,13 +17,15 @@ from lonplan.geometry import FloatArray
 class PlanStatus(str, enum.Enum):
     """How the returned trajectory was obtained, best first.
 
-    OPTIMAL: both QPs solved. OPTIMAL_INACCURATE: a QP stopped at OSQP's "solved
-    inaccurate" and its solution passed the planner's checks. FALLBACK_REFERENCE: the path
-    QP failed; the ego follows the reference (its offset decaying to 0) and the speed QP
-    solved. RELAXED: the speed QP was infeasible with its hard actor constraints and solved
-    with them softened (stop fences and limits still hard). FALLBACK_PREVIOUS: the previous
-    plan's speed profile, shifted to now. FALLBACK_STOP: a jerk-limited comfortable stop
-    (see ``PlanResult.violations`` for what it could not respect).
+    OPTIMAL: both QPs solved. OPTIMAL_INACCURATE: a QP ended at OSQP's "solved inaccurate"
+    or at its iteration cap, and its solution passed the planner's checks.
+    FALLBACK_REFERENCE: the path QP failed; the ego follows the reference (its offset
+    decaying to 0) and the speed QP solved. RELAXED: the speed QP was infeasible with its
+    hard actor constraints and solved with them moved within the hardest braking's reach,
+    or softened (stop fences and limits still hard; ``PlanResult.violations`` lists the
+    original bounds it breaks). FALLBACK_PREVIOUS: the previous plan's speed profile,
+    shifted to now. FALLBACK_STOP: a jerk-limited comfortable stop (see
+    ``PlanResult.violations`` for what it could not respect).
     """
 
     OPTIMAL = "optimal"

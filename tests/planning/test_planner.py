@@ -309,3 +309,16 @@ def test_bad_inputs_raise_typed_errors():
         plan(sc, config=PlanConfig(name="other"), route_lanes=("R",), cost_map=cm, planner=planner)
     with pytest.raises(ConfigError, match="p_hard"):
         PlanConfig(speed=PLAN_DEFAULT.speed.__class__(p_hard=0.0))
+
+
+def test_iterates_at_the_iteration_cap_are_checked_before_use():
+    from lonplan.planning import SolverConfig
+
+    lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
+    for cap in (3, 60):
+        config = PlanConfig(speed_solver=SolverConfig(rho=0.1, scaling=10, max_iter=cap))
+        _, _, result = run([lead], planner=Planner(config))
+        assert result.status is not PlanStatus.OPTIMAL
+        assert_sane(result, tol=1e-6 if result.status is PlanStatus.FALLBACK_STOP else 0.06)
+        if result.status is PlanStatus.OPTIMAL_INACCURATE:
+            assert result.ok and "iteration cap" in (result.fallback_reason or "")
