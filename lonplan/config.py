@@ -416,6 +416,15 @@ class UKFConfig:
 UKF_DEFAULT = UKFConfig()
 """The defaults; ``tune_ukf`` re-tunes the two process-noise densities on a training set."""
 
+UKF_TUNED = UKFConfig(jerk_psd_m2_s5=30.0, yaw_accel_psd_rad2_s3=0.01)
+"""The evaluation's UKF: process noise tuned by :func:`lonplan.baselines.ukf.tune_ukf` on
+training scenes of the shipped models' data (seed 1; never the held-out set). First 43
+training scenes at 1 Hz on the default grid: the best pair was its corner (3.0, 3e-3), mean
+NLL 12.21 nats; then 9 training scenes at 0.5 Hz on an extended grid, jerk (1, 3, 10, 30) x
+yaw acceleration (1e-3, 3e-3, 1e-2, 3e-2, 0.1): best (30, 1e-2), NLL 10.27 (3,449 actor-frames;
+the defaults (0.3, 1e-4) score 46.8 there). SUMO's junction turns and stops need the large
+densities; the cost map keeps ``UKF_DEFAULT`` for pedestrians and cyclists."""
+
 
 @dataclass(frozen=True)
 class KinematicLimits:
@@ -460,9 +469,7 @@ class KinematicLimits:
             _require(math.isfinite(value) and value > 0, f"{name} must be > 0, got {value}")
         for what in ("accel_mps2", "decel_mps2", "jerk_mps3"):
             comfort, most = getattr(self, f"comfort_{what}"), getattr(self, f"max_{what}")
-            _require(
-                comfort <= most, f"comfort_{what} ({comfort}) must be <= max_{what} ({most})"
-            )
+            _require(comfort <= most, f"comfort_{what} ({comfort}) must be <= max_{what} ({most})")
 
 
 # max accel, decel, jerk, lateral accel, speed; comfortable accel, decel, jerk

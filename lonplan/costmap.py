@@ -90,6 +90,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from lonplan.config import UKF_DEFAULT
 from lonplan.errors import ConfigError, SceneError
 from lonplan.geometry import FloatArray, box_corners
 from lonplan.grid import (
@@ -503,7 +504,9 @@ def _predict(
     chain: list[Predictor] = [first]
     if scene.num_steps > 1:  # the baselines step at the scene's rate
         if first.name != "ukf":
-            chain.append(UKFPredictor())
+            # The default noise: the tuned one (UKF_TUNED, fitted to SUMO vehicles) would
+            # spread walking pedestrians and cyclists over the whole map.
+            chain.append(UKFPredictor(UKF_DEFAULT))
         if first.name != "cv":
             chain.append(ConstantVelocityPredictor())
     for i, pred in enumerate(chain):

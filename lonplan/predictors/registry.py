@@ -41,7 +41,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from lonplan.config import UKF_DEFAULT, UKFConfig
+from lonplan.config import UKF_TUNED, UKFConfig
 from lonplan.errors import ConfigError, SceneError
 from lonplan.predictors.mixture import TrajectoryMixture
 from lonplan.predictors.path_occupancy import PathOccupancy
@@ -195,12 +195,13 @@ class UKFPredictor(Predictor):
     """The UKF baseline (CTRA, M = 1); actors with too short a history are left out.
 
     Args:
-        config: filter settings (default: the tuned :data:`lonplan.config.UKF_DEFAULT`).
+        config: filter settings (default: :data:`lonplan.config.UKF_TUNED`, tuned on
+            training scenes).
     """
 
     name = "ukf"
 
-    def __init__(self, config: UKFConfig = UKF_DEFAULT) -> None:
+    def __init__(self, config: UKFConfig = UKF_TUNED) -> None:
         if not isinstance(config, UKFConfig):
             raise ConfigError(f"config must be a UKFConfig, got {type(config).__name__}")
         self.config = config

@@ -11,6 +11,7 @@ import pytest
 
 from lonplan.baselines.constant_velocity import predict_constant_velocity
 from lonplan.baselines.ukf import predict_ukf
+from lonplan.config import UKF_TUNED
 from lonplan.errors import ConfigError
 from lonplan.predictors.mixture import TrajectoryMixture
 from lonplan.predictors.path_occupancy import PathOccupancy
@@ -102,7 +103,7 @@ def test_truth_is_the_recorded_future_with_zero_covariance():
 def test_baselines_through_the_registry_equal_the_functions():
     scene = _road_scene()
     ukf = get_predictor("ukf").predict_all(scene, 30, ["car", "late"], horizon_s=3.0)
-    direct = predict_ukf(scene, 30, ["car", "late"], horizon_s=3.0)
+    direct = predict_ukf(scene, 30, ["car", "late"], horizon_s=3.0, config=UKF_TUNED)
     assert set(ukf) == {"car", "late"}
     np.testing.assert_array_equal(ukf["car"].mean_m, direct["car"].mean_m)
     # Actors the UKF cannot filter (one step of history) are left out, not an error.
