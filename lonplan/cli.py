@@ -376,6 +376,9 @@ def build_parser() -> argparse.ArgumentParser:
     from lonplan.sim.cli import register as register_simulate  # lonplan simulate
 
     register_simulate(sub)
+    from lonplan.sim.open_loop_cli import register as register_plan  # lonplan plan
+
+    register_plan(sub)
 
     plot = sub.add_parser("plot", help="figures").add_subparsers(dest="plot_command", required=True)
     scene = plot.add_parser("scene", help="map, actors, candidate paths and labelled cells")
