@@ -113,11 +113,14 @@ class VehicleLimits:
             (positive number, at most -a_min_mps2).
     """
 
+    # Acceleration and jerk inside nuPlan's comfort box (a <= 2.40 m/s^2, |jerk| <= 4.13
+    # m/s^3); braking may go past its -4.05 m/s^2 when a stop needs it (the a^2 cost keeps
+    # ordinary plans far from that).
     v_max_mps: float = 20.0
     a_min_mps2: float = -6.0
-    a_max_mps2: float = 2.5
-    jerk_min_mps3: float = -8.0
-    jerk_max_mps3: float = 6.0
+    a_max_mps2: float = 2.0
+    jerk_min_mps3: float = -4.0
+    jerk_max_mps3: float = 4.0
     a_lat_max_mps2: float = 4.0
     a_lat_comfort_mps2: float = 2.0
     kappa_max_1pm: float = 0.2
