@@ -176,8 +176,9 @@ def _cost_map_entry(cost_map: Any, seconds: float) -> dict[str, object]:
 
 
 def _plan_entry(result: Any) -> dict[str, object]:
-    from lonplan.planning.planner import decisions_by_kind
-
+    by_decision: dict[str, list[str]] = {}
+    for actor_id, decision in result.decisions.items():
+        by_decision.setdefault(decision.value, []).append(actor_id)
     traj = result.trajectory
     return {
         "status": result.status.value,
@@ -193,7 +194,7 @@ def _plan_entry(result: Any) -> dict[str, object]:
         "speed_range_mps": [_round(traj.v_mps.min()), _round(traj.v_mps.max())],
         "accel_range_mps2": [_round(traj.a_mps2.min()), _round(traj.a_mps2.max())],
         "jerk_range_mps3": [_round(traj.jerk_mps3.min()), _round(traj.jerk_mps3.max())],
-        "decisions": {d.value: sorted(ids) for d, ids in decisions_by_kind(result).items()},
+        "decisions": {d: sorted(ids) for d, ids in sorted(by_decision.items())},
     }
 
 
