@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import shapely
 
+from lonplan.config import UKF_DEFAULT
 from lonplan.costmap import (
     CostMap,
     actor_layers,
@@ -63,7 +64,9 @@ def lon_map(road_scene) -> CostMap:
 def predictions(road_scene) -> dict:
     ids = ["ahead", "left", "walker"]
     out = dict(LONPredictor().predict_all(road_scene, T_NOW, ids, 9.0))
-    out.update(UKFPredictor().predict_all(road_scene, T_NOW, [a for a in ids if a not in out]))
+    # The cost map fills in unserved actors with the UKF's default noise (not UKF_TUNED).
+    fill = UKFPredictor(UKF_DEFAULT)
+    out.update(fill.predict_all(road_scene, T_NOW, [a for a in ids if a not in out]))
     return out
 
 
