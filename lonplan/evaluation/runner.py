@@ -625,6 +625,68 @@ def read_manifest(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
+def run_scene_parts(
+    sources: Sequence[Source],
+    names: Sequence[str],
+    part_dir: Path,
+    config: Any,
+    shard: tuple[int, int],
+    job: Callable[[tuple[Source, Path, str, Any]], tuple[str, int]],
+    init_worker: Callable[[], None],
+    workers: int,
+    desc: str,
+    progress: bool,
+    on_part: Callable[[str, int], None] | None,
+) -> tuple[list[str], list[str]]:
+    """Compute this shard's missing per-scene parts, in this process or a spawned pool.
+
+    Shared by the grid evaluation and the trajectory evaluation: a part whose file exists
+    is skipped (resume); ``job((source, part path, name, config))`` writes one part and
+    returns (name, actor-frames).
+
+    Returns:
+        The names computed now and the names found already done.
+    """
+    i, n = shard
+    mine = list(range(i, len(sources), n))
+    existing = [names[k] for k in mine if (part_dir / f"{names[k]}.npz").exists()]
+    done_names = set(existing)
+    jobs = [
+        (sources[k], part_dir / f"{names[k]}.npz", names[k], config)
+        for k in mine
+        if names[k] not in done_names
+    ]
+    computed: list[str] = []
+    frames_total = 0
+    bar = tqdm(total=len(jobs), desc=desc, unit="scene", disable=not progress)
+
+    def done(name: str, count: int) -> None:
+        nonlocal frames_total
+        computed.append(name)
+        frames_total += count
+        bar.set_postfix(actor_frames=frames_total)
+        bar.update()
+        if on_part is not None:
+            on_part(name, count)
+
+    try:
+        if workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(
+                max_workers=min(workers, len(jobs)),
+                mp_context=get_context("spawn"),
+                initializer=init_worker,
+            ) as pool:
+                futures = [pool.submit(job, j) for j in jobs]
+                for future in as_completed(futures):
+                    done(*future.result())
+        else:
+            for j in jobs:
+                done(*job(j))
+    finally:
+        bar.close()
+    return computed, existing
+
+
 def _job(job: tuple[Source, Path, str, EvaluationConfig]) -> tuple[str, int]:
     source, path, name, config = job
     with warnings.catch_warnings():
@@ -682,41 +744,19 @@ def evaluate(
     _check_or_write_manifest(out, manifest)
     names = part_names(sources)
     part_dir = out / PARTS
-    mine = list(range(i, len(sources), n))
-    existing = [names[k] for k in mine if (part_dir / f"{names[k]}.npz").exists()]
-    jobs = [
-        (sources[k], part_dir / f"{names[k]}.npz", names[k], config)
-        for k in mine
-        if names[k] not in set(existing)
-    ]
-    computed: list[str] = []
-    frames_total = 0
-    bar = tqdm(total=len(jobs), desc="evaluate", unit="scene", disable=not progress)
-
-    def done(name: str, count: int) -> None:
-        nonlocal frames_total
-        computed.append(name)
-        frames_total += count
-        bar.set_postfix(actor_frames=frames_total)
-        bar.update()
-        if on_part is not None:
-            on_part(name, count)
-
-    try:
-        if workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(
-                max_workers=min(workers, len(jobs)),
-                mp_context=get_context("spawn"),
-                initializer=_init_worker,
-            ) as pool:
-                futures = [pool.submit(_job, job) for job in jobs]
-                for future in as_completed(futures):
-                    done(*future.result())
-        else:
-            for job in jobs:
-                done(*_job(job))
-    finally:
-        bar.close()
+    computed, existing = run_scene_parts(
+        sources,
+        names,
+        part_dir,
+        config,
+        (i, n),
+        _job,
+        _init_worker,
+        workers,
+        "evaluate",
+        progress,
+        on_part,
+    )
     missing = tuple(name for name in names if not (part_dir / f"{name}.npz").exists())
     metrics = None if missing else aggregate(out, num_resamples=num_resamples, seed=seed)
     return EvaluationRun(out, tuple(computed), tuple(existing), missing, metrics)

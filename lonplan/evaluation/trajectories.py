@@ -60,16 +60,13 @@ import math
 import os
 import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, fields
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import shapely
-from tqdm import tqdm
 
 from lonplan.errors import ConfigError, DataFormatError, SceneError
 from lonplan.evaluation.metrics import calibration, scene_bootstrap
@@ -77,6 +74,7 @@ from lonplan.evaluation.runner import (
     ActorFrame,
     EvaluationConfig,
     part_names,
+    run_scene_parts,
     select_actor_frames,
 )
 from lonplan.io.atomic import atomic_path, write_text_atomic
@@ -1103,41 +1101,19 @@ def evaluate_trajectories(
     _check_or_write_manifest(out, _manifest(str(source), config, sources))
     names = part_names(sources)
     part_dir = out / PARTS
-    mine = list(range(i, len(sources), n))
-    existing = [names[k] for k in mine if (part_dir / f"{names[k]}.npz").exists()]
-    jobs = [
-        (sources[k], part_dir / f"{names[k]}.npz", names[k], config)
-        for k in mine
-        if names[k] not in set(existing)
-    ]
-    computed: list[str] = []
-    frames_total = 0
-    bar = tqdm(total=len(jobs), desc="trajectories", unit="scene", disable=not progress)
-
-    def done(name: str, count: int) -> None:
-        nonlocal frames_total
-        computed.append(name)
-        frames_total += count
-        bar.set_postfix(actor_frames=frames_total)
-        bar.update()
-        if on_part is not None:
-            on_part(name, count)
-
-    try:
-        if workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(
-                max_workers=min(workers, len(jobs)),
-                mp_context=get_context("spawn"),
-                initializer=_init_worker,
-            ) as pool:
-                futures = [pool.submit(_job, job) for job in jobs]
-                for future in as_completed(futures):
-                    done(*future.result())
-        else:
-            for job in jobs:
-                done(*_job(job))
-    finally:
-        bar.close()
+    computed, existing = run_scene_parts(
+        sources,
+        names,
+        part_dir,
+        config,
+        (i, n),
+        _job,
+        _init_worker,
+        workers,
+        "trajectories",
+        progress,
+        on_part,
+    )
     missing = tuple(name for name in names if not (part_dir / f"{name}.npz").exists())
     results = None if missing else aggregate(out, num_resamples=num_resamples, seed=seed)
     return TrajectoryRun(out, tuple(computed), tuple(existing), missing, results)

@@ -33,6 +33,7 @@ model), never by importing this module; models load once per predictor object.
 
 from __future__ import annotations
 
+import abc
 import inspect
 import math
 import os
@@ -51,7 +52,7 @@ Prediction = PathOccupancy | TrajectoryMixture
 """What a predictor returns for one actor."""
 
 
-class Predictor:
+class Predictor(abc.ABC):
     """Base class: a named predictor of every served actor of a scene at one step.
 
     Subclasses set :attr:`name` and implement :meth:`predict_all`.
@@ -59,6 +60,7 @@ class Predictor:
 
     name: ClassVar[str] = ""
 
+    @abc.abstractmethod
     def predict_all(
         self,
         scene: Scene,
@@ -77,7 +79,6 @@ class Predictor:
         Returns:
             Actor id -> :class:`PathOccupancy` or :class:`TrajectoryMixture`.
         """
-        raise NotImplementedError
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"

@@ -23,6 +23,7 @@ Shapes: T trajectory samples.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 import time
@@ -148,20 +149,20 @@ class CycleRecord:
     violations: int = 0
 
 
-class Driver:
+class Driver(abc.ABC):
     """Base class of SDV drivers; see the module docstring."""
 
     name: ClassVar[str] = ""
     controls: ClassVar[bool] = True
 
-    def start(self, world: SumoWorld) -> None:
+    def start(self, world: SumoWorld) -> None:  # noqa: B027 (an optional hook)
         """Called once when the episode hands the SDV to this driver."""
 
+    @abc.abstractmethod
     def plan(
         self, scene: Scene, route: LaneChain, world: SumoWorld, time_s: float, horizon_s: float
     ) -> tuple[PlannedMotion | None, CycleRecord]:
         """The motion to follow from now, and the cycle's record."""
-        raise NotImplementedError
 
 
 class SumoDriver(Driver):
