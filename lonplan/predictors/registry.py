@@ -95,15 +95,13 @@ def _model_source(model_path: str | os.PathLike[str] | None, model: Any) -> None
         raise ConfigError("give model_path or model, not both")
 
 
-class LONPredictor(Predictor):
-    """LaneOccupancyNet: path occupancy along each served actor's candidate paths.
+class _LearnedPredictor(Predictor):
+    """A torch model loaded on first use, asked about the vehicles valid at ``t_index``.
 
     Args:
-        model_path: a LON checkpoint; None (and no ``model``) uses the shipped LITE model.
-        model: an already loaded model (:func:`lonplan.models.inference.load_model`).
+        model_path: a checkpoint; None (and no ``model``) uses the shipped LITE one.
+        model: an already loaded model.
     """
-
-    name = "lon"
 
     def __init__(
         self, model_path: str | os.PathLike[str] | None = None, model: Any | None = None
@@ -116,10 +114,18 @@ class LONPredictor(Predictor):
     def model(self) -> Any:
         """The loaded model (loaded on first use; this imports torch)."""
         if self._model is None:
-            from lonplan.models.inference import load_model
-
-            self._model = load_model(self._path)
+            self._model = self._load(self._path)
         return self._model
+
+    @abc.abstractmethod
+    def _load(self, path: str | os.PathLike[str] | None) -> Any:
+        """Load the checkpoint (None: the shipped one)."""
+
+    @abc.abstractmethod
+    def _predict(
+        self, scene: Scene, t: int, ids: list[str] | None, horizon_s: float
+    ) -> dict[str, Prediction]:
+        """The model's batch prediction (``ids`` None: every actor it serves)."""
 
     def predict_all(
         self,
@@ -128,8 +134,8 @@ class LONPredictor(Predictor):
         actor_ids: Sequence[str] | None = None,
         horizon_s: float = 9.0,
     ) -> dict[str, Prediction]:
-        """LON's :func:`~lonplan.models.inference.predict_all` (actors without paths left out)."""
-        from lonplan.models.inference import SERVED_KINDS, predict_all
+        """The model's batch prediction for the served actors (vehicles valid at ``t_index``)."""
+        from lonplan.models.inference import SERVED_KINDS
 
         t = scene.check_t_index(t_index)
         ids = None
@@ -143,10 +149,33 @@ class LONPredictor(Predictor):
             ]
             if not ids:
                 return {}
+        return _subset(self._predict(scene, t, ids, horizon_s), actor_ids)
+
+
+class LONPredictor(_LearnedPredictor):
+    """LaneOccupancyNet: path occupancy along each served actor's candidate paths.
+
+    Args:
+        model_path: a LON checkpoint; None (and no ``model``) uses the shipped LITE model.
+        model: an already loaded model (:func:`lonplan.models.inference.load_model`).
+    """
+
+    name = "lon"
+
+    def _load(self, path: str | os.PathLike[str] | None) -> Any:
+        from lonplan.models.inference import load_model
+
+        return load_model(path)
+
+    def _predict(
+        self, scene: Scene, t: int, ids: list[str] | None, horizon_s: float
+    ) -> dict[str, Prediction]:
+        from lonplan.models.inference import predict_all
+
         return dict(predict_all(scene, t, self.model, horizon_s=horizon_s, actor_ids=ids))
 
 
-class MTPPredictor(Predictor):
+class MTPPredictor(_LearnedPredictor):
     """Multiple Trajectory Prediction (Cui et al. 2019): an M = 3 mode trajectory mixture.
 
     Args:
@@ -156,40 +185,17 @@ class MTPPredictor(Predictor):
 
     name = "mtp"
 
-    def __init__(
-        self, model_path: str | os.PathLike[str] | None = None, model: Any | None = None
-    ) -> None:
-        _model_source(model_path, model)
-        self._path = model_path
-        self._model = model
+    def _load(self, path: str | os.PathLike[str] | None) -> Any:
+        from lonplan.models.mtp_inference import load_mtp
 
-    @property
-    def model(self) -> Any:
-        """The loaded model (loaded on first use; this imports torch)."""
-        if self._model is None:
-            from lonplan.models.mtp_inference import load_mtp
+        return load_mtp(path)
 
-            self._model = load_mtp(self._path)
-        return self._model
-
-    def predict_all(
-        self,
-        scene: Scene,
-        t_index: int,
-        actor_ids: Sequence[str] | None = None,
-        horizon_s: float = 9.0,
+    def _predict(
+        self, scene: Scene, t: int, ids: list[str] | None, horizon_s: float
     ) -> dict[str, Prediction]:
-        """MTP's ``predict_mtp_all`` for the actors it serves."""
         from lonplan.models.mtp_inference import predict_mtp_all
 
-        t = scene.check_t_index(t_index)
-        ids = None
-        if actor_ids is not None:
-            ids = [a for a in actor_ids if a in scene.tracks and scene.tracks[a].valid[t]]
-            if not ids:
-                return {}
-        result = predict_mtp_all(scene, t, model=self.model, horizon_s=horizon_s, actor_ids=ids)
-        return _subset(dict(result), actor_ids)
+        return dict(predict_mtp_all(scene, t, self.model, horizon_s=horizon_s, actor_ids=ids))
 
 
 class UKFPredictor(Predictor):
