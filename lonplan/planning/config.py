@@ -106,6 +106,9 @@ class VehicleLimits:
         jerk_min_mps3 / jerk_max_mps3: longitudinal jerk range.
         a_lat_max_mps2: hard lateral acceleration (speed cap v <= sqrt(a_lat / |kappa|)).
         a_lat_comfort_mps2: lateral acceleration the speed reference keeps to.
+        yaw_rate_comfort_radps: yaw rate the speed reference keeps to (v <= it / |kappa|).
+        yaw_accel_comfort_radps2: yaw acceleration from curvature changes that the speed
+            reference keeps to (v <= sqrt(it / |dkappa/ds|)).
         kappa_max_1pm: largest curvature the vehicle can drive (1 / minimum turning radius).
         dkappa_max_1pm2: largest rate of curvature along arc length.
         stop_decel_mps2: deceleration of the comfortable stop (positive number).
@@ -123,6 +126,9 @@ class VehicleLimits:
     jerk_max_mps3: float = 4.0
     a_lat_max_mps2: float = 4.0
     a_lat_comfort_mps2: float = 2.0
+    # Below nuPlan's 0.95 rad/s and 1.93 rad/s^2: the executed motion overshoots a little.
+    yaw_rate_comfort_radps: float = 0.8
+    yaw_accel_comfort_radps2: float = 1.5
     kappa_max_1pm: float = 0.2
     dkappa_max_1pm2: float = 0.1
     stop_decel_mps2: float = 3.0
@@ -137,6 +143,8 @@ class VehicleLimits:
             jerk_max_mps3=self.jerk_max_mps3,
             a_lat_max_mps2=self.a_lat_max_mps2,
             a_lat_comfort_mps2=self.a_lat_comfort_mps2,
+            yaw_rate_comfort_radps=self.yaw_rate_comfort_radps,
+            yaw_accel_comfort_radps2=self.yaw_accel_comfort_radps2,
             kappa_max_1pm=self.kappa_max_1pm,
             dkappa_max_1pm2=self.dkappa_max_1pm2,
             stop_decel_mps2=self.stop_decel_mps2,
@@ -233,6 +241,7 @@ class SpeedQPConfig:
         v_cruise_mps: desired speed where the map has no limit.
         v_ref_decel_mps2: the speed reference anticipates lower limits ahead (curves, lane
             limits) at this deceleration.
+        v_ref_brake_mps2: ... but never lower than braking at this from the ego's speed.
         w_v / w_a / w_jerk: weights of speed tracking, acceleration, jerk.
         w_slack / w_slack_linear: quadratic and linear (exact-penalty) slack weights.
         p_hard: timed trajectories with probability >= p_hard are hard constraints.
@@ -252,6 +261,7 @@ class SpeedQPConfig:
     horizon_s: float = 8.0
     v_cruise_mps: float = 13.9
     v_ref_decel_mps2: float = 1.0
+    v_ref_brake_mps2: float = 2.5
     w_v: float = 1.0
     w_a: float = 1.0
     w_jerk: float = 0.5
@@ -273,6 +283,7 @@ class SpeedQPConfig:
             horizon_s=self.horizon_s,
             v_cruise_mps=self.v_cruise_mps,
             v_ref_decel_mps2=self.v_ref_decel_mps2,
+            v_ref_brake_mps2=self.v_ref_brake_mps2,
         )
         _non_negative(
             owner,

@@ -3,9 +3,11 @@
 The ego's center must stay ``w/2 + margin`` inside the corridor edges of the reference line
 (:class:`ReferenceLine`); where the corridor is narrower than that, the bound collapses to
 its middle (never an empty interval because of a narrow lane). Near the ego (the first
-``ramp_m``) the bounds are widened so that they hold the ego's current offset, shrinking
-linearly back to the corridor's: an ego slightly outside its corridor (logs, a lane change)
-does not make the QP infeasible at once.
+``RAMP_M``, or ``RECOVER_S`` of driving at the ego's speed where that is longer) the
+bounds are widened so that they hold the ego's current offset, shrinking back to the
+corridor's in a cosine fade: an ego outside its corridor (logs, a lane change, a SUMO lane
+that is not on the route) does not make the QP infeasible at once; at speed, a lateral
+correction within the curvature limits needs tens of metres.
 
 Static actors (slower than ``PathQPConfig.static_speed_mps``), nearest first. Each box is
 projected into the Frenet frame (its corners' s and l); it constrains the knots within
@@ -39,6 +41,7 @@ from lonplan.scene import ActorKind
 _VEHICLES = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLIST})
 EXTRA_CLEARANCE_M = 0.5
 RAMP_M = 10.0
+RECOVER_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,12 @@ class LateralBounds:
 
 
 def corridor_bounds(
-    ref: ReferenceLine, knots_s_m: FloatArray, l0_m: float, ego_width_m: float, margin_m: float
+    ref: ReferenceLine,
+    knots_s_m: FloatArray,
+    l0_m: float,
+    ego_width_m: float,
+    margin_m: float,
+    ego_speed_mps: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
     """(lower, upper) (n,) bounds of the ego's center from the corridor edges alone."""
     left, right = ref.corridor_at(knots_s_m)
@@ -90,7 +98,11 @@ def corridor_bounds(
     mid = (left + right) / 2
     lower[narrow] = upper[narrow] = mid[narrow]
     # Near the ego, widen to hold its current offset, shrinking back over RAMP_M.
-    fade = np.clip(1.0 - (knots_s_m - knots_s_m[0]) / RAMP_M, 0.0, 1.0)
+    ramp = max(RAMP_M, RECOVER_S * ego_speed_mps)
+    # A cosine fade: flat at the ego, whose heading may be along the corridor (a linear
+    # fade would demand an immediate lateral slope, beyond the curvature limits).
+    x = np.clip((knots_s_m - knots_s_m[0]) / ramp, 0.0, 1.0)
+    fade = 0.5 * (1.0 + np.cos(np.pi * x))
     lower = np.minimum(lower, lower + (l0_m - lower) * fade)
     upper = np.maximum(upper, upper + (l0_m - upper) * fade)
     return lower, upper
@@ -104,10 +116,11 @@ def lateral_bounds(
     ego_width_m: float,
     actors: list[StaticActor],
     config: PathQPConfig,
+    ego_speed_mps: float = 0.0,
 ) -> LateralBounds:
     """Corridor bounds tightened by static actors (see the module docstring for the rule)."""
     margin = config.lateral_margin_m
-    lower, upper = corridor_bounds(ref, knots_s_m, l0_m, ego_width_m, margin)
+    lower, upper = corridor_bounds(ref, knots_s_m, l0_m, ego_width_m, margin, ego_speed_mps)
     l_ref = np.zeros(len(knots_s_m))
     half_w = ego_width_m / 2 + margin
     reach = ego_length_m / 2 + margin

@@ -19,7 +19,7 @@ A cycle (:meth:`Planner.plan`):
    projected on the path as ST footprints, decided (yield / overtake, see
    :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
    blocking static actors; the speed QP: v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
-   / |kappa|)), lowered ahead of lower values at ``v_ref_decel_mps2``; hard cap
+   / |kappa|), yaw_rate_comfort / |kappa|, sqrt(yaw_accel_comfort / |dkappa/ds|)), lowered ahead of lower values at ``v_ref_decel_mps2``; hard cap
    sqrt(a_lat_max / |kappa|), never below what the hardest braking reaches; both the lowest
    values within 2 m of the free profile's positions. Where the solution drives faster than
    the caps at its own positions, the QP is solved once more with the values read there.
@@ -60,7 +60,7 @@ import numpy as np
 from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
-from lonplan.planning.config import PLAN_DEFAULT, PlanConfig
+from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, VehicleLimits
 from lonplan.planning.fallback import comfortable_stop, shifted_profile
 from lonplan.planning.obstacles import LateralBounds, StaticActor, lateral_bounds
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
@@ -278,12 +278,17 @@ class Planner:
             )
         knots: FloatArray = s0 + np.arange(cfg.path.num_knots, dtype=np.float64) * cfg.path.ds_m
         statics = _static_actors(scene, t, cfg.path.static_speed_mps)
-        bounds = lateral_bounds(ref, knots, l0, ego.length_m, ego.width_m, statics, cfg.path)
+        bounds = lateral_bounds(
+            ref, knots, l0, ego.length_m, ego.width_m, statics, cfg.path, max(ego.v_mps, 0.0)
+        )
         heading_err = float(wrap_angle(ego.heading_rad - ref.heading_at(np.array([s0]))[0]))
         heading_err = float(np.clip(heading_err, -1.2, 1.2))
         kr0 = float(ref.kappa_at(np.array([s0]))[0])
         dl0 = (1.0 - kr0 * l0) * math.tan(heading_err)
-        path, lateral_stop_s = self._plan_path(ref, knots, ego, l0, dl0, bounds, cost_map, stage)
+        kappa0 = self._continued_curvature(scene, t, ego)
+        path, lateral_stop_s = self._plan_path(
+            ref, knots, ego, l0, dl0, kappa0, bounds, cost_map, stage
+        )
         decisions: dict[str, Decision] = dict(bounds.decisions)
         times: FloatArray = np.arange(cfg.speed.num_steps, dtype=np.float64) * cfg.speed.dt_s
         ego_path = EgoPath(path.arc_m, path.xy_m, path.heading_rad)
@@ -303,10 +308,18 @@ class Planner:
         limit = ref.speed_limit_at(path.s_ref_m)
         v_ref_along = np.minimum(
             np.where(np.isnan(limit), cfg.speed.v_cruise_mps, limit),
-            np.sqrt(cfg.limits.a_lat_comfort_mps2 / kappa_abs),
+            _comfort_speed(path.arc_m, path.kappa, cfg.limits),
         )
         v_ref_along = _anticipate(
             np.minimum(v_ref_along, cfg.speed.v_cruise_mps), path.arc_m, cfg.speed.v_ref_decel_mps2
+        )
+        # The reference never asks for harder braking than v_ref_brake from the ego's speed
+        # (an ego handed over too fast for a curve): what must be harder, the hard caps
+        # and bounds enforce, and the cost no longer trades comfort for tracking.
+        v_now = max(ego.v_mps, 0.0)
+        v_ref_along = np.maximum(
+            v_ref_along,
+            np.sqrt(np.maximum(v_now**2 - 2.0 * cfg.speed.v_ref_brake_mps2 * path.arc_m, 0.0)),
         )
         v_cap_along = np.minimum(
             cfg.limits.v_max_mps, np.sqrt(cfg.limits.a_lat_max_mps2 / kappa_abs)
@@ -405,11 +418,17 @@ class Planner:
         ego: EgoState,
         l0: float,
         dl0: float,
+        kappa0: float | None,
         bounds: LateralBounds,
         cost_map: CostMap,
         stage: _Stage,
     ) -> tuple[PathPlan, float | None]:
-        """The path (QP, else the reference) and the s where the fallback path must stop."""
+        """The path (QP, else the reference) and the s where the fallback path must stop.
+
+        ``kappa0`` (the previous plan's curvature at the ego, None if there is none) pins
+        l'' at knot 0, so that the curvature, and the yaw rate, does not jump between
+        cycles; a solve that fails with the pin is repeated without it.
+        """
         cfg = self.config
         pc, lim = cfg.path, cfg.limits
         n = len(knots)
@@ -423,9 +442,15 @@ class Planner:
         l_bar = warm if warm is not None else bounds.l_ref_m.copy()
         l_bar = np.clip(l_bar, bounds.lower_m, bounds.upper_m)
         l_bar[0] = l0
+        ddl0 = None
+        if kappa0 is not None:
+            ddl0 = float(np.clip(kappa0 - kappa_ref[0], ddl_lo[0], ddl_hi[0]))
         accepted: QPResult | None = None
         status = "failed"
-        for _ in range(pc.occupancy_iterations):
+        iterations = pc.occupancy_iterations
+        i = 0
+        while i < iterations:
+            i += 1
             c2, c1 = _occupancy_terms(ref, knots, l_bar, ego.width_m, cost_map, pc)
             data = PathQPData(
                 ds_m=pc.ds_m,
@@ -444,11 +469,15 @@ class Planner:
                 w_ddl=pc.w_ddl,
                 w_dddl=pc.w_dddl,
                 w_ref=pc.w_ref,
+                ddl0_1pm=ddl0,
             )
             res = self.path_qp.solve(data)
             stage.add(res, path=True)
             status = res.status.value
             if not (res.status.ok or res.status is QPStatus.MAX_ITER):
+                if ddl0 is not None and accepted is None:
+                    ddl0, iterations = None, iterations + 1
+                    continue
                 break
             l_new = res.x[:n]
             if (l_new < bounds.lower_m - _PATH_TOL_M).any() or (
@@ -488,6 +517,19 @@ class Planner:
                 f"s = {stop_s - knots[0]:.1f} m ahead: stopping before it",
             )
         return _path_plan(ref, knots, lat, dl, ddl, bounds), stop_s
+
+    def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
+        """The previous plan's path curvature where the ego is now, if that plan is recent,
+        of this scene's SDV, and the ego is on its path (within 0.5 m of a knot)."""
+        prev = self.previous
+        if prev is None or prev.scene_id != scene.scene_id or prev.sdv_id != scene.sdv_id:
+            return None
+        elapsed = float(scene.timestamps_s[t]) - prev.time_s
+        if not 0.0 < elapsed <= self.config.previous_plan_max_age_s:
+            return None
+        d = np.linalg.norm(prev.path.xy_m - ego.xy_m, axis=1)
+        k = int(np.argmin(d))
+        return float(prev.path.kappa[k]) if d[k] <= 0.5 else None
 
     def _path_warm_start(self, ref: ReferenceLine, knots: FloatArray) -> FloatArray | None:
         """The previous plan's offsets at these knots: the first linearization point."""
@@ -711,6 +753,22 @@ def _path_plan(
     )
 
 
+def _comfort_speed(arc_m: FloatArray, kappa_1pm: FloatArray, limits: VehicleLimits) -> FloatArray:
+    """(n,) the speed along the path within the comfort limits of lateral acceleration (a =
+    v^2 kappa), yaw rate (v kappa) and the yaw acceleration of curvature changes (v^2
+    dkappa/ds; the a kappa part is small where these speeds bind)."""
+    kappa_abs = np.maximum(np.abs(kappa_1pm), 1e-6)
+    dkappa = np.gradient(kappa_1pm) / np.maximum(np.gradient(arc_m), 1e-3)
+    dkappa_abs = np.maximum(np.abs(dkappa), 1e-6)
+    return np.minimum.reduce(
+        [
+            np.sqrt(limits.a_lat_comfort_mps2 / kappa_abs),
+            limits.yaw_rate_comfort_radps / kappa_abs,
+            np.sqrt(limits.yaw_accel_comfort_radps2 / dkappa_abs),
+        ]
+    )
+
+
 def _interval_min(
     arc_m: FloatArray, values: FloatArray, lo_m: FloatArray, hi_m: FloatArray
 ) -> FloatArray:
@@ -725,11 +783,10 @@ def _interval_min(
 
 def _anticipate(v_mps: FloatArray, arc_m: FloatArray, decel_mps2: float) -> FloatArray:
     """Speeds (n,) lowered so that each lower speed ahead is reached at ``decel_mps2``."""
-    out = v_mps.copy()
-    gaps = np.diff(arc_m)
-    for i in range(len(out) - 2, -1, -1):
-        out[i] = min(out[i], math.sqrt(out[i + 1] ** 2 + 2.0 * decel_mps2 * gaps[i]))
-    return out
+    # v_i^2 = min over j >= i of (v_j^2 + 2 decel (arc_j - arc_i)): a reversed running min.
+    reach = v_mps**2 + 2.0 * decel_mps2 * arc_m
+    lowest = np.minimum.accumulate(reach[::-1])[::-1]
+    return np.sqrt(np.maximum(lowest - 2.0 * decel_mps2 * arc_m, 0.0))
 
 
 def _approach(

@@ -8,12 +8,18 @@ straightest successors until the route is long enough. A lane change in the log 
 route on the original chain; the corridor (below) includes the neighbour lanes, so the path
 QP may still use them. In simulation the caller passes the route's lane ids.
 
-Frame. The chained centerlines are resampled every 0.5 m; ``s`` is arc length from the
-first route lane's start, ``l`` the signed lateral offset (left positive). Both ends are
-extended straight (behind the route by ``back_m``, past it by ``ahead_m``) so that points
-near the ends project cleanly. Heading comes from the resampled points, curvature from the
-heading's derivative smoothed over ~3 m (lane joints are not C1: the unsmoothed curvature
-would spike there).
+Frame. The chained centerlines, without the points where they turn back (degenerate
+joints), extended straight at both ends (behind the route by
+``back_m``, past it by ``ahead_m``, so that points near the ends project cleanly), are
+smoothed by a cubic smoothing spline in x(s) and y(s) (scipy's ``make_smoothing_spline``,
+``lam`` = ``_SMOOTHING_LAM_M3``). Map centerlines are polylines: SUMO's junction lanes turn
+in steps of up to ~45 degrees and lane joints kink by ~7 degrees (median), so a frame
+built on them hands the ego heading steps that it would drive as yaw-rate spikes. The
+spline is C2: heading and curvature are continuous, read from its derivatives. It departs
+from the centerline by at most ~0.3 m (in the tightest junction turns); the corridor is
+measured from the smoothed line, so it stays exact. The smoothed line is then resampled
+every 0.5 m of its own arc length: ``s`` is arc length from the first route lane's start
+(where the smoothed line passes it), ``l`` the signed lateral offset (left positive).
 
 Corridor. The lateral edges (left > 0 > right at each station) are the union of the
 route lanes and their neighbours in the same direction (``left_neighbor`` /
@@ -26,12 +32,14 @@ Shapes: M stations of the line, N query points.
 from __future__ import annotations
 
 import itertools
+import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
+from scipy.interpolate import make_smoothing_spline
 from scipy.spatial import cKDTree
 
 from lonplan.errors import MapError, SceneError
@@ -47,7 +55,9 @@ _ROUTE_HEADING_TOL_RAD = np.deg2rad(60.0)
 _ROUTE_WALK_DEPTH = 4
 # Lanes projected farther than this from the reference are not part of its corridor.
 _CORRIDOR_MAX_OFFSET_M = 20.0
-_CURVATURE_SMOOTHING_M = 3.0
+# Penalty of the centerline's smoothing spline (m^3): a length scale of lam^(1/4) ~ 1.5 m;
+# 5 m^3 keeps the line within ~0.3 m of SUMO's tightest junction turns.
+_SMOOTHING_LAM_M3 = 5.0
 _JOINT_SLACK_M = 0.3
 _NEAR_LANE_M = 3.0  # an SDV on no lane polygon starts on a lane within this
 
@@ -107,17 +117,18 @@ class ReferenceLine:
         """
         lanes = check_route(lane_map, lane_ids)
         points = drop_repeated_points(np.vstack([ln.stations_xy_m for ln in lanes]), 0.05)
+        points = _without_cusps(points)
         if len(points) < 2:
             raise MapError(f"map {lane_map.map_id!r}: route {list(lane_ids)} has no length")
         s_raw = arc_length(points)
-        route_len = float(s_raw[-1])
-        s = np.arange(-back_m, route_len + ahead_m + STATION_SPACING_M / 2, STATION_SPACING_M)
-        xy = _resample_extended(points, s_raw, s)
-        heading = _heading(xy)
-        kappa = _curvature(heading, STATION_SPACING_M)
-        # Lane starts on s: cumulative lane lengths along the chain (joints within 5 cm).
+        raw_len = float(s_raw[-1])
+        u = np.arange(-back_m, raw_len + ahead_m + STATION_SPACING_M / 2, STATION_SPACING_M)
+        s, xy, heading, kappa, s_of_u = _smoothed(u, _resample_extended(points, s_raw, u))
+        route_len = float(np.interp(raw_len, u, s_of_u))
+        # Lane starts on s: cumulative lane lengths along the chain (joints within 5 cm),
+        # carried from the centerline's arc length to the smoothed line's.
         starts = np.concatenate([[0.0], np.cumsum([ln.length_m for ln in lanes])])
-        starts *= route_len / max(starts[-1], 1e-9)
+        starts = np.interp(starts * raw_len / max(starts[-1], 1e-9), u, s_of_u)
         which = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, len(lanes) - 1)
         limits = np.array(
             [np.nan if ln.speed_limit_mps is None else ln.speed_limit_mps for ln in lanes]
@@ -229,17 +240,52 @@ def _resample_extended(points: FloatArray, s_raw: FloatArray, s: FloatArray) -> 
     return out
 
 
+def _without_cusps(points: FloatArray) -> FloatArray:
+    """The polyline (K,2) without the points where it turns back (by more than 90 degrees).
+
+    Degenerate joints do that: SUMO builds sub-metre edges at some junctions whose direction
+    opposes their neighbours'; no smoothing can turn a reversal into a drivable line.
+    """
+    while len(points) > 2:
+        d = np.diff(points, axis=0)
+        cusp = np.einsum("ij,ij->i", d[:-1], d[1:]) < 0.0
+        if not cusp.any():
+            break
+        # Drop the first cusp's point, then look again (a removal changes its neighbours).
+        points = np.delete(points, int(np.argmax(cusp)) + 1, axis=0)
+    return points
+
+
 def _heading(xy: FloatArray) -> FloatArray:
     d = np.gradient(xy, axis=0)
     return np.arctan2(d[:, 1], d[:, 0])
 
 
-def _curvature(heading: FloatArray, spacing_m: float) -> FloatArray:
-    kappa = np.gradient(np.unwrap(heading), spacing_m)
-    width = max(1, round(_CURVATURE_SMOOTHING_M / spacing_m))
-    kernel = np.ones(width) / width
-    padded = np.pad(kappa, (width, width), mode="edge")
-    return np.convolve(padded, kernel, mode="same")[width:-width]
+def _smoothed(
+    u_m: FloatArray, xy_m: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The smoothing spline through centerline points (K,2) at raw arc lengths u (K,).
+
+    Returns:
+        s (M,): stations every ``STATION_SPACING_M`` of the smoothed line's arc length, 0
+        where u = 0; their points (M,2), heading (M,) and signed curvature (M,); and the
+        smoothed arc length at each u (K,), to carry raw positions over.
+    """
+    fx = make_smoothing_spline(u_m, xy_m[:, 0], lam=_SMOOTHING_LAM_M3)
+    fy = make_smoothing_spline(u_m, xy_m[:, 1], lam=_SMOOTHING_LAM_M3)
+    # Arc length of the spline on a grid 5x finer than the stations (cm-accurate).
+    fine_u = np.linspace(u_m[0], u_m[-1], 5 * len(u_m) - 4)
+    fine_s = arc_length(np.stack([fx(fine_u), fy(fine_u)], axis=1))
+    fine_s -= np.interp(0.0, fine_u, fine_s)
+    s_of_u = np.interp(u_m, fine_u, fine_s)
+    start = math.ceil(fine_s[0] / STATION_SPACING_M) * STATION_SPACING_M
+    s = np.arange(start, fine_s[-1] + 1e-9, STATION_SPACING_M)
+    u = np.interp(s, fine_s, fine_u)
+    dx, dy, ddx, ddy = fx(u, 1), fy(u, 1), fx(u, 2), fy(u, 2)
+    xy = np.stack([fx(u), fy(u)], axis=1)
+    heading = np.arctan2(dy, dx)
+    kappa = (dx * ddy - dy * ddx) / np.maximum(np.hypot(dx, dy), 1e-9) ** 3
+    return s, xy, heading, kappa, s_of_u
 
 
 def _neighbour_chain(lane_map: LaneMap, lane: Lane) -> list[Lane]:

@@ -391,7 +391,8 @@ class HistoryBuffer:
             radius_m: only the vehicles within this distance of the SDV now are tracks.
 
         Returns:
-            The scene, time 0 at the oldest buffered step, the SDV's SUMO id as ``sdv_id``;
+            The scene on SUMO's clock (consecutive scenes share it: the planner's warm
+            start and previous-plan fallback need it), the SDV's SUMO id as ``sdv_id``;
             the SDV and every vehicle of the newest snapshot within ``radius_m`` are tracks,
             with their buffered history.
         """
@@ -399,7 +400,6 @@ class HistoryBuffer:
             raise SimulationError("HistoryBuffer.scene: no snapshot yet")
         snaps = list(self._snaps)
         t = len(snaps)
-        t0 = snaps[0].time_s
         rows: dict[str, list[tuple[int, int]]] = {}
         for k, snap in enumerate(snaps):
             for i, vid in enumerate(snap.ids):
@@ -436,7 +436,7 @@ class HistoryBuffer:
         return Scene(
             scene_id=scene_id,
             map=lane_map,
-            timestamps_s=np.array([s.time_s - t0 for s in snaps]),
+            timestamps_s=np.array([s.time_s for s in snaps]),
             tracks=tracks,
             sdv_id=latest.ids[0],
         )

@@ -322,3 +322,71 @@ def test_iterates_at_the_iteration_cap_are_checked_before_use():
         assert_sane(result, tol=1e-6 if result.status is PlanStatus.FALLBACK_STOP else 0.06)
         if result.status is PlanStatus.OPTIMAL_INACCURATE:
             assert result.ok and "iteration cap" in (result.fallback_reason or "")
+
+
+def test_an_ego_outside_its_corridor_at_speed_steers_back_with_the_qp():
+    # 2.5 m left of a single lane's corridor at 12 m/s: the bounds fade over 3 s of
+    # driving (36 m), within the curvature limits; a 10 m fade would be infeasible.
+    ego = moving("ego", EGO_X, 1.8 + 2.5, 12.0)
+    sc = scene(single_lane(), ego)
+    result = Planner().plan(sc, route_lanes=("R",), cost_map=cost_map(sc, {}, ()))
+    assert result.status is PlanStatus.OPTIMAL, result.fallback_reason
+    tr = result.trajectory
+    assert tr.l_m[-1] == pytest.approx(0.0, abs=0.3)
+    assert_sane(result)
+
+
+def test_the_speed_reference_keeps_the_comfort_limits():
+    from lonplan.planning.planner import _anticipate, _comfort_speed
+
+    arc = np.arange(0.0, 80.0, 0.5)
+    kappa = 0.25 * np.clip((arc - 30.0) / 8.0, 0.0, 1.0)  # a clothoid into a 4 m radius
+    v = _comfort_speed(arc, kappa, LIM)
+    assert (v**2 * kappa <= LIM.a_lat_comfort_mps2 + 1e-9).all()
+    assert (v * kappa <= LIM.yaw_rate_comfort_radps + 1e-9).all()
+    ramp = (arc > 30.5) & (arc < 37.5)
+    assert (v[ramp] ** 2 * 0.25 / 8.0 <= LIM.yaw_accel_comfort_radps2 + 1e-6).all()
+    # The anticipated reference reaches every lower value ahead at the deceleration,
+    # the backward recursion it replaces (v_i = min(v_i, sqrt(v_{i+1}^2 + 2 d ds))).
+    out = _anticipate(np.minimum(v, 13.9), arc, 1.0)
+    want = np.minimum(v, 13.9)
+    for i in range(len(want) - 2, -1, -1):
+        want[i] = min(want[i], np.sqrt(want[i + 1] ** 2 + 2.0 * (arc[i + 1] - arc[i])))
+    np.testing.assert_allclose(out, want, atol=1e-9)
+
+
+def test_consecutive_cycles_continue_the_path_curvature():
+    # The ego 1 m right of its lane: the first plan steers back (l'' != 0 at once); a cycle
+    # 0.2 s later starts from that plan's curvature where the ego is, not from scratch.
+    planner = Planner()
+    ego = moving("ego", EGO_X, -1.0, EGO_V)
+    sc = scene(single_lane(), ego)
+    first = planner.plan(sc, route_lanes=("R",), cost_map=cost_map(sc, {}, ()))
+    tr = first.trajectory
+    k = 2  # 0.2 s later, the ego where the first plan put it
+    moved = moving("ego", float(tr.xy_m[k, 0]), float(tr.xy_m[k, 1]), float(tr.v_mps[k]))
+    moved = Track(
+        track_id="ego",
+        kind=moved.kind,
+        xy_m=moved.xy_m,
+        heading_rad=np.full(STEPS, tr.heading_rad[k]),
+        velocity_mps=moved.velocity_mps,
+        valid=moved.valid,
+        length_m=moved.length_m,
+        width_m=moved.width_m,
+    )
+    later = Scene(
+        scene_id=sc.scene_id,
+        map=sc.map,
+        timestamps_s=sc.timestamps_s + 0.2,
+        tracks={"ego": moved},
+        sdv_id="ego",
+    )
+    second = planner.plan(later, route_lanes=("R",), cost_map=cost_map(later, {}, ()))
+    near = int(np.argmin(np.linalg.norm(first.path.xy_m - moved.xy_m[-1], axis=1)))
+    assert abs(first.path.kappa[near]) > 1e-3
+    assert second.path.kappa[0] == pytest.approx(first.path.kappa[near], abs=1e-4)
+    fresh = Planner().plan(later, route_lanes=("R",), cost_map=cost_map(later, {}, ()))
+    assert abs(fresh.path.kappa[0] - first.path.kappa[near]) > abs(
+        second.path.kappa[0] - first.path.kappa[near]
+    )

@@ -7,10 +7,11 @@ import pytest
 
 from lonplan.errors import MapError, SceneError
 from lonplan.geometry import arc_length
+from lonplan.map import LaneMap
 from lonplan.planning.reference_line import ReferenceLine, check_route, route_from_log
 from lonplan.scene import Scene
 from tests.planning.scenes import road, single_lane
-from tests.synthetic import fork_map, roundabout_map, track_along
+from tests.synthetic import fork_map, lane_from_centerline, roundabout_map, straight, track_along
 
 
 def test_frenet_round_trip_on_a_curve():
@@ -95,3 +96,49 @@ def test_route_from_log_needs_an_sdv_on_a_lane():
     no_sdv = Scene("x", m, off.timestamps_s, off.tracks, sdv_id=None)
     with pytest.raises(SceneError, match="no SDV"):
         route_from_log(no_sdv, 0)
+
+
+def _kinked_route() -> LaneMap:
+    """Two lanes meeting at a 10 degree kink, the second a coarse polyline turn of 45 degree
+    steps (as SUMO builds junction lanes), then a sub-metre lane pointing backwards."""
+    a = straight(0.0, 50.0, 0.0, n=6)
+    turn = np.deg2rad(10.0)
+    b = a[-1] + np.outer(np.linspace(0.0, 30.0, 4), [np.cos(turn), np.sin(turn)])
+    steps = np.deg2rad([10.0, 55.0, 100.0])
+    c = b[-1] + np.cumsum(np.stack([np.cos(steps), np.sin(steps)], axis=1) * 4.0, axis=0)
+    c = np.vstack([b[-1], c])
+    back = np.vstack([c[-1], c[-1] - 0.2 * np.array([np.cos(steps[-1]), np.sin(steps[-1])])])
+    lanes = [
+        lane_from_centerline("A", a, successors=("B",)),
+        lane_from_centerline("B", b, successors=("C",)),
+        lane_from_centerline("C", c, successors=("D",)),
+        lane_from_centerline("D", back),
+    ]
+    return LaneMap(lanes, map_id="kinked")
+
+
+def test_reference_line_is_smooth_through_kinks_and_cusps():
+    lane_map = _kinked_route()
+    ref = ReferenceLine.from_lanes(lane_map, ["A", "B", "C", "D"])
+    heading = np.unwrap(ref.heading_rad)
+    # Stations every 0.5 m of the smoothed line's own arc length.
+    np.testing.assert_allclose(np.diff(ref.s_m), 0.5, atol=1e-6)
+    np.testing.assert_allclose(np.diff(arc_length(ref.xy_m)), 0.5, atol=5e-3)
+    # No heading step (the raw chain steps by 10 degrees at the joint, 45 in the turn), no
+    # reversal, and a curvature that a car can drive, continuous along s.
+    joint = np.abs(ref.s_m - 50.0) < 5.0
+    assert np.degrees(np.abs(np.diff(heading[joint]))).max() < 2.0
+    assert np.all(np.diff(heading) > -0.02)  # a left turn all through: the cusp is gone
+    assert np.abs(ref.kappa_1pm).max() < 0.5
+    assert np.abs(np.diff(ref.kappa_1pm)).max() < 0.05
+    # Curvature is the heading's derivative; the line stays within 0.4 m of the lanes.
+    np.testing.assert_allclose(np.gradient(heading, ref.s_m), ref.kappa_1pm, atol=0.01)
+    raw = np.vstack([lane_map.lanes[x].stations_xy_m for x in "ABC"])
+    on_route = (ref.s_m >= 0.0) & (ref.s_m <= ref.route_end_s_m)
+    _, offset = ReferenceLine.from_lanes(lane_map, ["A", "B", "C"]).project(raw)
+    assert np.abs(offset).max() < 0.4
+    s_raw, l_raw = ref.project(raw)
+    assert np.abs(l_raw).max() < 0.4 and on_route.sum() > 0
+    # The first route lane starts at s = 0 and the stations run past the route end.
+    assert ref.s_m[0] < 0.0 < ref.route_end_s_m < ref.s_m[-1]
+    assert s_raw.min() == pytest.approx(0.0, abs=0.1)
