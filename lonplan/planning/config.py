@@ -103,6 +103,8 @@ class VehicleLimits:
         v_max_mps: hard speed cap.
         a_min_mps2 / a_max_mps2: longitudinal acceleration range (a_min < 0 is the hardest
             braking the planner's QP may ask for).
+        a_comfort_min_mps2: braking beyond this (towards a_min) is a penalized slack in the
+            speed QP: used only where hard bounds leave no other way.
         jerk_min_mps3 / jerk_max_mps3: longitudinal jerk range.
         a_lat_max_mps2: hard lateral acceleration (speed cap v <= sqrt(a_lat / |kappa|)).
         a_lat_comfort_mps2: lateral acceleration the speed reference keeps to.
@@ -117,10 +119,11 @@ class VehicleLimits:
     """
 
     # Acceleration and jerk inside nuPlan's comfort box (a <= 2.40 m/s^2, |jerk| <= 4.13
-    # m/s^3); braking may go past its -4.05 m/s^2 when a stop needs it (the a^2 cost keeps
-    # ordinary plans far from that).
+    # m/s^3); braking may go past its -4.05 m/s^2 when a stop needs it (an exact-penalty
+    # slack below a_comfort_min keeps every other plan above it).
     v_max_mps: float = 20.0
     a_min_mps2: float = -6.0
+    a_comfort_min_mps2: float = -3.8
     a_max_mps2: float = 2.0
     jerk_min_mps3: float = -4.0
     jerk_max_mps3: float = 4.0
@@ -151,6 +154,11 @@ class VehicleLimits:
             emergency_decel_mps2=self.emergency_decel_mps2,
         )
         _require(self.a_min_mps2 < 0, f"{owner}.a_min_mps2 must be < 0, got {self.a_min_mps2}")
+        _require(
+            self.a_min_mps2 <= self.a_comfort_min_mps2 < 0,
+            f"{owner}: need a_min_mps2 ({self.a_min_mps2}) <= a_comfort_min_mps2 "
+            f"({self.a_comfort_min_mps2}) < 0",
+        )
         _require(
             self.jerk_min_mps3 < 0, f"{owner}.jerk_min_mps3 must be < 0, got {self.jerk_min_mps3}"
         )
@@ -244,6 +252,7 @@ class SpeedQPConfig:
         v_ref_brake_mps2: ... but never lower than braking at this from the ego's speed.
         w_v / w_a / w_jerk: weights of speed tracking, acceleration, jerk.
         w_slack / w_slack_linear: quadratic and linear (exact-penalty) slack weights.
+        w_brake / w_brake_linear: the same for braking past ``a_comfort_min_mps2``.
         p_hard: timed trajectories with probability >= p_hard are hard constraints.
         p_ignore: trajectories below this probability are dropped.
         min_gap_m: bumper-to-bumper gap kept (hard) to an actor the ego yields to or
@@ -267,6 +276,8 @@ class SpeedQPConfig:
     w_jerk: float = 0.5
     w_slack: float = 200.0
     w_slack_linear: float = 1000.0
+    w_brake: float = 100.0
+    w_brake_linear: float = 1000.0
     p_hard: float = 0.3
     p_ignore: float = 0.02
     min_gap_m: float = 2.0
@@ -284,6 +295,7 @@ class SpeedQPConfig:
             v_cruise_mps=self.v_cruise_mps,
             v_ref_decel_mps2=self.v_ref_decel_mps2,
             v_ref_brake_mps2=self.v_ref_brake_mps2,
+            w_brake=self.w_brake,
         )
         _non_negative(
             owner,
@@ -292,6 +304,7 @@ class SpeedQPConfig:
             w_jerk=self.w_jerk,
             w_slack=self.w_slack,
             w_slack_linear=self.w_slack_linear,
+            w_brake_linear=self.w_brake_linear,
             min_gap_m=self.min_gap_m,
             headway_s=self.headway_s,
             stop_gap_m=self.stop_gap_m,

@@ -500,7 +500,11 @@ class Planner:
             lat = np.clip(x[:n], bounds.lower_m, bounds.upper_m)
             return _path_plan(ref, knots, lat, x[n : 2 * n], x[2 * n :], bounds), None
         # Fallback: the reference, the ego's offset fading out.
-        blend = max(10.0, 2.0 * ego.v_mps)
+        # Over at least 2 s, and long enough that the cosine blend's peak curvature, l0
+        # (pi / blend)^2 / 2, keeps the comfortable lateral acceleration at the ego's speed.
+        v = max(ego.v_mps, 0.0)
+        a_lat = cfg.limits.a_lat_comfort_mps2
+        blend = max(10.0, 2.0 * v, math.pi * v * math.sqrt(abs(l0) / (2.0 * a_lat)))
         x = np.clip((knots - knots[0]) / blend, 0.0, 1.0)
         lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x))
         dl = -l0 * 0.5 * np.pi / blend * np.sin(np.pi * x)
@@ -569,6 +573,9 @@ class Planner:
             w_v=sc.w_v,
             w_a=sc.w_a,
             w_jerk=sc.w_jerk,
+            a_soft_min_mps2=lim.a_comfort_min_mps2,
+            w_brake=sc.w_brake,
+            w_brake_linear=sc.w_brake_linear,
         )
 
     def _solve_speed(

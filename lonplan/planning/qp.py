@@ -49,6 +49,8 @@ from lonplan.planning.config import SOLVER_DEFAULT, SolverConfig
 IntArray = npt.NDArray[np.int64]
 AnyArray = npt.NDArray[np.generic]
 _INF = np.inf
+# The speed QP's variable blocks: s, v, a, sigma_upper, sigma_lower, sigma_brake.
+SPEED_BLOCKS = 6
 # Bounds crossed by less than this are treated as equal (rounding), more as infeasible.
 _BOUND_TOL = 1e-9
 
@@ -469,6 +471,11 @@ class SpeedQPData:
         a_min_mps2 / a_max_mps2 / jerk_min_mps3 / jerk_max_mps3: limits.
         headway_s: the time headway of the soft upper bound.
         w_v / w_a / w_jerk: weights.
+        a_soft_min_mps2: braking beyond this (down to the hard ``a_min_mps2``) is paid
+            for: ``a + sigma_b >= a_soft_min`` with ``sigma_b >= 0``; ``-inf``: never.
+        w_brake / w_brake_linear: quadratic (> 0) and linear (>= 0) weights of sigma_b;
+            a linear weight above the other terms' marginal cost makes the QP brake past
+            ``a_soft_min`` only where its hard bounds leave no other way.
     """
 
     dt_s: float
@@ -492,11 +499,24 @@ class SpeedQPData:
     w_v: float
     w_a: float
     w_jerk: float
+    a_soft_min_mps2: float = -_INF
+    w_brake: float = 1.0
+    w_brake_linear: float = 0.0
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.s_lower_m))
         if n < 2:
             raise ConfigError(f"SpeedQPData needs at least 2 steps, got {n}")
+        if np.isnan(self.a_soft_min_mps2) or self.a_soft_min_mps2 >= 0:
+            raise ConfigError(
+                f"SpeedQPData.a_soft_min_mps2 must be < 0, got {self.a_soft_min_mps2}"
+            )
+        if not (self.w_brake > 0 and np.isfinite(self.w_brake)):
+            raise ConfigError(f"SpeedQPData.w_brake must be > 0, got {self.w_brake}")
+        if not (self.w_brake_linear >= 0 and np.isfinite(self.w_brake_linear)):
+            raise ConfigError(
+                f"SpeedQPData.w_brake_linear must be >= 0, got {self.w_brake_linear}"
+            )
         set_ = object.__setattr__  # frozen: normalized copies are set once, here
         for name in ("v0_mps", "a0_mps2"):
             set_(self, name, _finite(f"SpeedQPData.{name}", getattr(self, name)))
@@ -533,13 +553,13 @@ class SpeedQPData:
         return len(self.s_lower_m)
 
     def split(self, x: FloatArray) -> tuple[FloatArray, ...]:
-        """(s, v, a, sigma_upper, sigma_lower) from the stacked variables (5n,)."""
+        """(s, v, a, sigma_upper, sigma_lower, sigma_brake) from the stacked variables (6n,)."""
         n = self.num_steps
-        return tuple(x[k * n : (k + 1) * n] for k in range(5))
+        return tuple(x[k * n : (k + 1) * n] for k in range(SPEED_BLOCKS))
 
     def objective(self, x: FloatArray) -> float:
-        """The cost of a solution (5n,), constants included."""
-        _, v, a, su, sl = self.split(np.asarray(x, dtype=np.float64))
+        """The cost of a solution (6n,), constants included."""
+        _, v, a, su, sl, sb = self.split(np.asarray(x, dtype=np.float64))
         jerk = np.diff(a) / self.dt_s
         return float(
             self.w_v * np.sum((v - self.v_ref_mps) ** 2)
@@ -549,6 +569,8 @@ class SpeedQPData:
             + self.slack_w1_upper @ su
             + self.slack_w2_lower @ (sl * sl)
             + self.slack_w1_lower @ sl
+            + self.w_brake * (sb @ sb)
+            + self.w_brake_linear * np.sum(sb)
         )
 
 
@@ -577,11 +599,12 @@ class SpeedQP:
         self.solver = solver
         i = np.arange(n)
         j = np.arange(n - 1)
-        s, v, a, su, sl = (k * n for k in range(5))
-        # P: diagonals of v, a, sigma_u, sigma_l and the a band of the jerk term.
-        self._p_rows = np.concatenate([v + i, a + i, su + i, sl + i, a + j])
-        self._p_cols = np.concatenate([v + i, a + i, su + i, sl + i, a + j + 1])
-        p_pattern = _Sparse(self._p_rows, self._p_cols, (5 * n, 5 * n))
+        s, v, a, su, sl, sb = (k * n for k in range(SPEED_BLOCKS))
+        width = SPEED_BLOCKS * n
+        # P: diagonals of v, a, sigma_u, sigma_l, sigma_b and the a band of the jerk term.
+        self._p_rows = np.concatenate([v + i, a + i, su + i, sl + i, sb + i, a + j])
+        self._p_cols = np.concatenate([v + i, a + i, su + i, sl + i, sb + i, a + j + 1])
+        p_pattern = _Sparse(self._p_rows, self._p_cols, (width, width))
         rows: list[AnyArray] = []
         cols: list[AnyArray] = []
         vals: list[AnyArray] = []
@@ -593,7 +616,7 @@ class SpeedQP:
 
         # 0: s hard; 1: s + tau v - sigma_u (soft upper); 2: s + sigma_l (soft lower);
         # 3: sigma_u >= 0; 4: sigma_l >= 0; 5: v; 6: a; 7: jerk; 8: s non-decreasing;
-        # then the continuity equalities.
+        # then the continuity equalities; last a + sigma_b (soft braking) and sigma_b >= 0.
         add(i, s + i, 1.0)
         add(n + i, s + i, 1.0)
         add(n + i, v + i, self.headway_s)
@@ -615,11 +638,15 @@ class SpeedQP:
         rows += rr
         cols += cc
         vals += vv
+        add(r0 + i, a + i, 1.0)
+        add(r0 + i, sb + i, 1.0)
+        add(r0 + n + i, sb + i, 1.0)
+        r0 += 2 * n
         self._a_values: FloatArray = np.concatenate(vals).astype(np.float64)
         self.num_constraints = r0
         # Row blocks (lengths), in order, for shifting duals in time.
-        self._row_blocks = [n] * 7 + [n - 1] * 4
-        a_pattern = _Sparse(np.concatenate(rows), np.concatenate(cols), (r0, 5 * n))
+        self._row_blocks = [n] * 7 + [n - 1] * 4 + [n] * 2
+        a_pattern = _Sparse(np.concatenate(rows), np.concatenate(cols), (r0, width))
         self._workspace = _Workspace(p_pattern, a_pattern, solver)
         self.last: QPResult | None = None
 
@@ -647,6 +674,7 @@ class SpeedQP:
                 2.0 * data.w_a + 2.0 * band,
                 2.0 * data.slack_w2_upper,
                 2.0 * data.slack_w2_lower,
+                np.full(n, 2.0 * data.w_brake),
                 np.full(n - 1, -2.0 * wj),
             ]
         )
@@ -657,6 +685,7 @@ class SpeedQP:
                 np.zeros(n),
                 data.slack_w1_upper,
                 data.slack_w1_lower,
+                np.full(n, data.w_brake_linear),
             ]
         )
         s_lo, s_hi = data.s_lower_m.copy(), data.s_upper_m.copy()
@@ -668,6 +697,8 @@ class SpeedQP:
         v_lo[0] = v_hi[0] = data.v0_mps
         a_lo, a_hi = np.full(n, data.a_min_mps2), np.full(n, data.a_max_mps2)
         a_lo[0] = a_hi[0] = data.a0_mps2
+        brake_lo = np.full(n, data.a_soft_min_mps2)
+        brake_lo[0] = -_INF  # a(0) is the ego's, whatever it is
         zeros = np.zeros(n)
         lower = np.concatenate(
             [
@@ -681,6 +712,8 @@ class SpeedQP:
                 np.full(n - 1, data.jerk_min_mps3 * data.dt_s),
                 np.zeros(n - 1),
                 np.zeros(2 * n - 2),
+                brake_lo,
+                zeros,
             ]
         )
         upper = np.concatenate(
@@ -695,6 +728,8 @@ class SpeedQP:
                 np.full(n - 1, data.jerk_max_mps3 * data.dt_s),
                 np.full(n - 1, _INF),
                 np.zeros(2 * n - 2),
+                np.full(n, _INF),
+                np.full(n, _INF),
             ]
         )
         return p_values, q, lower, upper
@@ -706,7 +741,9 @@ class SpeedQP:
         the distances re-based to 0 at the new first step.
         """
         n = self.num_steps
-        blocks = [_shift_block(result.x[k * n : (k + 1) * n], steps) for k in range(5)]
+        blocks = [
+            _shift_block(result.x[k * n : (k + 1) * n], steps) for k in range(SPEED_BLOCKS)
+        ]
         blocks[0] = blocks[0] - blocks[0][0]
         duals, start = [], 0
         for length in self._row_blocks:

@@ -115,6 +115,7 @@ def solve_speed_reference(
     n, dt = data.num_steps, data.dt_s
     s, v, a = cp.Variable(n), cp.Variable(n), cp.Variable(n)
     sigma_u, sigma_l = cp.Variable(n, nonneg=True), cp.Variable(n, nonneg=True)
+    sigma_b = cp.Variable(n, nonneg=True)
     jerk = (a[1:] - a[:-1]) / dt
     cost = (
         data.w_v * cp.sum_squares(v - data.v_ref_mps)
@@ -124,6 +125,8 @@ def solve_speed_reference(
         + data.slack_w1_upper @ sigma_u
         + data.slack_w2_lower @ cp.square(sigma_l)
         + data.slack_w1_lower @ sigma_l
+        + data.w_brake * cp.sum_squares(sigma_b)
+        + data.w_brake_linear * cp.sum(sigma_b)
     )
     constraints = [
         s[0] == 0.0,
@@ -138,6 +141,8 @@ def solve_speed_reference(
         s[1:] >= s[:-1],
         *_jerk_chain(s, v, a, dt),
     ]
+    if np.isfinite(data.a_soft_min_mps2):
+        constraints.append(a[1:] + sigma_b[1:] >= data.a_soft_min_mps2)
     later = np.arange(1, n)
     for lo, hi, expr_hi, expr_lo in (
         (data.s_lower_m, data.s_upper_m, s, s),
@@ -153,4 +158,6 @@ def solve_speed_reference(
         if len(idx := later[np.isfinite(lo[1:])]):
             constraints.append(expr_lo[idx] >= lo[idx])
     problem = cp.Problem(cp.Minimize(cost), constraints)
-    return _solve(problem, [s, v, a, sigma_u, sigma_l], data.objective, solver, start)
+    return _solve(
+        problem, [s, v, a, sigma_u, sigma_l, sigma_b], data.objective, solver, start
+    )

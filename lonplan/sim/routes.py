@@ -12,6 +12,9 @@ lane -> internal lanes -> next route edge), so it is a path of the lane graph:
   (by lane index) lane of its edge that does: the planner then changes lanes at once.
 - Between two edges, the connection whose target lane keeps the chain going is taken;
   among several, the one with the smallest change of lane index.
+- Only lanes of the vehicle's class are used (``kinds``; cars: vehicle lanes): SUMO's
+  networks have bike lanes beside the car lanes, and a bike lane may be the one that
+  leads to the next edge by successors.
 - SUMO's lane of a vehicle is its front bumper's, so the chain also reaches back
   ``back_m`` (15 m) over the predecessors on the route: the box center may still be on the
   lane before.
@@ -29,9 +32,11 @@ import numpy as np
 import numpy.typing as npt
 
 from lonplan.geometry import FloatArray, arc_length
-from lonplan.map.lane_map import LaneMap
+from lonplan.map.lane_map import LaneKind, LaneMap
 
 _MAX_INTERNAL_HOPS = 6  # internal lanes in a row inside one junction (SUMO splits them)
+CAR_LANES = frozenset({LaneKind.VEHICLE})
+"""The lanes a car (and a truck, van or motorcycle) drives on."""
 
 
 def edge_of(lane_id: str) -> str:
@@ -85,13 +90,17 @@ class RouteLanes:
 
     Args:
         lane_map: the map read from the SUMO network (:func:`lonplan.io.sumo_net.read_sumo_net`).
+        kinds: the lane kinds the chains may use (the vehicle class's).
     """
 
-    def __init__(self, lane_map: LaneMap) -> None:
+    def __init__(self, lane_map: LaneMap, kinds: frozenset[LaneKind] = CAR_LANES) -> None:
         self.lane_map = lane_map
+        self.kinds = frozenset(kinds)
+        self._allowed = {lid for lid, ln in lane_map.lanes.items() if ln.kind in self.kinds}
         groups: dict[str, list[str]] = {}
         for lid in lane_map.lane_ids:
-            groups.setdefault(edge_of(lid), []).append(lid)
+            if lid in self._allowed:
+                groups.setdefault(edge_of(lid), []).append(lid)
         self._edge_lanes = {e: tuple(sorted(v, key=lane_index_of)) for e, v in groups.items()}
         self._links: dict[tuple[str, str], tuple[tuple[str, ...], ...]] = {}
 
@@ -104,14 +113,18 @@ class RouteLanes:
         key = (lane_id, next_edge)
         if key not in self._links:
             found: list[tuple[str, ...]] = []
-            stack: list[tuple[str, ...]] = [(s,) for s in self.lane_map.lane(lane_id).successors]
+            allowed = self._allowed
+            stack: list[tuple[str, ...]] = [
+                (s,) for s in self.lane_map.lane(lane_id).successors if s in allowed
+            ]
             while stack:
                 way = stack.pop()
                 last = way[-1]
                 if edge_of(last) == next_edge:
                     found.append(way)
                 elif self.lane_map.lanes[last].is_intersection and len(way) <= _MAX_INTERNAL_HOPS:
-                    stack.extend((*way, s) for s in self.lane_map.lanes[last].successors)
+                    succ = self.lane_map.lanes[last].successors
+                    stack.extend((*way, s) for s in succ if s in allowed)
             self._links[key] = tuple(sorted(found, key=lambda w: (len(w), w)))
         return self._links[key]
 
@@ -156,7 +169,7 @@ class RouteLanes:
         out: list[str] = []
         total, current = 0.0, first
         while total < back_m:
-            preds = self.lane_map.lanes[current].predecessors
+            preds = [p for p in self.lane_map.lanes[current].predecessors if p in self._allowed]
             if not preds:
                 break
             on_route = [p for p in preds if edge_of(p) in wanted]

@@ -35,7 +35,7 @@ import numpy.typing as npt
 from lonplan.datagen.traffic import STEP_S, VehicleType
 from lonplan.errors import SimulationError
 from lonplan.geometry import FloatArray, wrap_angle
-from lonplan.map.lane_map import LaneMap
+from lonplan.map.lane_map import LaneKind, LaneMap
 from lonplan.scene import ActorKind, Scene, Track
 from lonplan.sim.routes import LaneChain, RouteLanes
 
@@ -135,7 +135,11 @@ class SumoWorld:
     ) -> None:
         self.api = api
         self.lane_map = lane_map
-        self.routes = RouteLanes(lane_map)
+        self.routes = RouteLanes(lane_map)  # cars' (the SDV is one)
+        self._class_routes = {
+            "bus": RouteLanes(lane_map, frozenset({LaneKind.VEHICLE, LaneKind.BUS})),
+            "bicycle": RouteLanes(lane_map, frozenset({LaneKind.VEHICLE, LaneKind.BIKE})),
+        }
         self.types = {t.type_id: t for t in types}
         self.radius_m = float(radius_m)
         self.sdv_id: str | None = None
@@ -285,8 +289,11 @@ class SumoWorld:
     def lane_chain(
         self, vehicle_id: str, lane_id: str, route_index: int, max_length_m: float
     ) -> LaneChain:
-        """The lane chain of a vehicle's route from its lane, ``max_length_m`` long at least."""
-        return self.routes.chain(self.route_of(vehicle_id), route_index, lane_id, max_length_m)
+        """The lane chain of a vehicle's route from its lane, ``max_length_m`` long at least,
+        on the lanes of its class (a car's never runs along a bike lane)."""
+        vtype = self.types.get(self.api.vehicle.getTypeID(vehicle_id))
+        routes = self._class_routes.get(vtype.vclass if vtype else "", self.routes)
+        return routes.chain(self.route_of(vehicle_id), route_index, lane_id, max_length_m)
 
     # --- reading ------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:

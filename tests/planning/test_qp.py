@@ -84,6 +84,9 @@ def random_speed(rng: np.random.Generator, n: int = N_SPEED, **overrides) -> Spe
         w_v=1.0,
         w_a=1.0,
         w_jerk=0.5,
+        a_soft_min_mps2=-4.0,
+        w_brake=100.0,
+        w_brake_linear=float(rng.uniform(0.0, 500.0)),
     )
     kw.update(overrides)
     return SpeedQPData(**kw)
@@ -102,12 +105,13 @@ def assert_path_feasible(data: PathQPData, x: np.ndarray, tol: float = TOL) -> N
 
 
 def assert_speed_feasible(data: SpeedQPData, x: np.ndarray, tol: float = TOL) -> None:
-    s, v, a, su, sl = data.split(x)
+    s, v, a, su, sl, sb = data.split(x)
     assert abs(s[0]) <= tol and abs(v[0] - data.v0_mps) <= tol and abs(a[0] - data.a0_mps2) <= tol
     assert (s[1:] <= data.s_upper_m[1:] + tol).all() and (s[1:] >= data.s_lower_m[1:] - tol).all()
     assert (s[1:] + data.headway_s * v[1:] - su[1:] <= data.s_soft_upper_m[1:] + tol).all()
     assert (s[1:] + sl[1:] >= data.s_soft_lower_m[1:] - tol).all()
-    assert (su >= -tol).all() and (sl >= -tol).all()
+    assert (su >= -tol).all() and (sl >= -tol).all() and (sb >= -tol).all()
+    assert (a[1:] + sb[1:] >= data.a_soft_min_mps2 - tol).all()
     assert (v >= -tol).all() and (v[1:] <= data.v_upper_mps[1:] + tol).all()
     assert (a[1:] >= data.a_min_mps2 - tol).all() and (a[1:] <= data.a_max_mps2 + tol).all()
     jerk = np.diff(a) / data.dt_s
@@ -144,6 +148,43 @@ def test_speed_qp_feasible_and_agrees_with_cvxpy(seed):
     assert ours.status is QPStatus.OPTIMAL and ref.status == "optimal"
     assert_speed_feasible(data, ours.x)
     assert agree(ours.objective, ref.objective), (ours.objective, ref.objective)
+
+
+@pytest.mark.parametrize("stop_at_m", [None, 25.0], ids=["free", "stop-in-25m"])
+def test_braking_past_the_soft_limit_only_where_the_hard_bounds_need_it(stop_at_m):
+    # 15 m/s, the reference drops to 0: tracking alone would brake past 4 m/s^2. A stop
+    # within 25 m needs over 4.5 m/s^2: the slack lets the QP brake harder there, and only
+    # as much as the stop needs.
+    rng = np.random.default_rng(3)
+    n = N_SPEED
+    upper = np.full(n, np.inf) if stop_at_m is None else np.full(n, stop_at_m)
+    common = dict(
+        v0_mps=15.0,
+        a0_mps2=0.0,
+        s_lower_m=np.full(n, -np.inf),
+        s_upper_m=upper,
+        s_soft_lower_m=np.full(n, -np.inf),
+        s_soft_upper_m=np.full(n, np.inf),
+        v_ref_mps=np.zeros(n),
+        w_v=5.0,
+        jerk_min_mps3=-20.0,
+        jerk_max_mps3=20.0,
+    )
+    qp = SpeedQP(n, DT, HEADWAY, SOLVER_TIGHT)
+    hard = qp.solve(random_speed(rng, **common, a_soft_min_mps2=-np.inf, w_brake_linear=0.0))
+    soft_data = random_speed(rng, **common, a_soft_min_mps2=-4.0, w_brake_linear=1000.0)
+    soft = qp.solve(soft_data)
+    ref = solve_speed_reference(soft_data)
+    assert hard.status is soft.status is QPStatus.OPTIMAL
+    assert agree(soft.objective, ref.objective), (soft.objective, ref.objective)
+    assert_speed_feasible(soft_data, soft.x)
+    a_hard, a_soft = hard.x[2 * n : 3 * n], soft.x[2 * n : 3 * n]
+    if stop_at_m is None:
+        assert a_hard.min() < -4.5
+        assert a_soft.min() >= -4.0 - 1e-3
+    else:
+        assert a_soft.min() < -4.2  # the stop needs it
+        assert (a_soft < -4.0 - 1e-3).sum() < (a_hard < -4.0 - 1e-3).sum()
 
 
 def test_kept_workspace_matches_a_fresh_one():
@@ -222,8 +263,19 @@ def test_path_data_is_validated(overrides, expectation):
         ({"v_ref_mps": np.full(N_SPEED, np.nan)}, pytest.raises(SceneError, match="v_ref")),
         ({"a_min_mps2": 1.0}, pytest.raises(ConfigError, match="a_min")),
         ({"slack_w2_upper": np.zeros(N_SPEED)}, pytest.raises(ConfigError, match="slack")),
+        ({"a_soft_min_mps2": 0.5}, pytest.raises(ConfigError, match="a_soft_min")),
+        ({"w_brake": 0.0}, pytest.raises(ConfigError, match="w_brake")),
     ],
-    ids=["ok", "nan-speed", "inf-accel", "nan-reference", "positive-a-min", "zero-slack"],
+    ids=[
+        "ok",
+        "nan-speed",
+        "inf-accel",
+        "nan-reference",
+        "positive-a-min",
+        "zero-slack",
+        "positive-soft-braking",
+        "zero-brake-weight",
+    ],
 )
 def test_speed_data_is_validated(overrides, expectation):
     with expectation:

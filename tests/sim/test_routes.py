@@ -64,3 +64,37 @@ def test_projection_on_a_polyline():
     assert (s, off) == (4.0, 1.0)
     s, off = project_on_polyline(line, st, np.array([11.0, 5.0]))
     assert (s, off) == (15.0, -1.0)
+
+
+def test_a_car_chain_never_runs_along_a_bike_lane():
+    # E0 has a bike lane (0) and two car lanes; the route goes on to E1. The car is on E0_1,
+    # which leads elsewhere; both its neighbours lead to E1, the bike lane at the same
+    # index distance as the car lane E0_2: a car's chain changes to E0_2.
+    from lonplan.map import LaneMap
+    from lonplan.map.lane_map import LaneKind
+    from tests.synthetic import lane_from_centerline, straight
+
+    def lane(lid, y, x0, x1, succ, kind=LaneKind.VEHICLE, internal=False):
+        return lane_from_centerline(
+            lid, straight(x0, x1, y), width_m=3.0, successors=succ, kind=kind,
+            is_intersection=internal,
+        )  # fmt: skip
+
+    bike = LaneKind.BIKE
+    lane_map = LaneMap(
+        [
+            lane("E0_0", 0.0, 0.0, 50.0, (":J_0_0",), bike),
+            lane("E0_1", 3.0, 0.0, 50.0, ("E2_0",)),
+            lane("E0_2", 6.0, 0.0, 50.0, (":J_2_0",)),
+            lane(":J_0_0", 0.0, 50.0, 60.0, ("E1_0",), bike, internal=True),
+            lane(":J_2_0", 6.0, 50.0, 60.0, ("E1_1",), internal=True),
+            lane("E1_0", 0.0, 60.0, 120.0, (), bike),
+            lane("E1_1", 6.0, 60.0, 120.0, ()),
+            lane("E2_0", 3.0, 50.0, 100.0, ()),
+        ],
+        map_id="bikes",
+    )
+    car = RouteLanes(lane_map).chain(["E0", "E1"], 0, "E0_1", back_m=0.0)
+    assert car.lane_ids == ("E0_2", ":J_2_0", "E1_1")
+    cyclist = RouteLanes(lane_map, frozenset({LaneKind.BIKE})).chain(["E0", "E1"], 0, "E0_0")
+    assert cyclist.lane_ids == ("E0_0", ":J_0_0", "E1_0")
