@@ -84,13 +84,18 @@ class SolverConfig:
 
 
 SOLVER_DEFAULT = SolverConfig()
-SOLVER_PATH = SolverConfig(polish=False)
-SOLVER_SPEED = SolverConfig(rho=0.1, scaling=10, max_iter=600)
-"""OSQP's own rho and scaling (on speed QPs from logs, half the iterations of unscaled), and
-a cap of 600 iterations (about 12 ms here): the planner checks an iterate at the cap like a
-solution (bounds within 5 cm, limits, kinematics) and takes it as OPTIMAL_INACCURATE, or
-falls back. On 56 capped speed QPs of the AV2 log replays, the iterate's objective was
-within 2.4e-3 of the converged one, its positions within 0.37 m (median 0.08 m)."""
+SOLVER_PATH = SolverConfig(eps_abs=1e-3, eps_rel=1e-3, polish=False)
+"""Millimetre tolerances (on closed-loop path QPs, a third fewer iterations at the 99th
+percentile than 1e-4)."""
+SOLVER_SPEED = SolverConfig(eps_abs=1e-3, eps_rel=1e-3, rho=0.1, scaling=10, max_iter=600)
+"""OSQP's own rho and scaling (on speed QPs from logs, half the iterations of unscaled),
+millimetre tolerances (median iterations 325 -> 125 on closed-loop speed QPs against 1e-4),
+and a cap of 600 iterations (about 12 ms here): the planner checks an iterate at the cap
+like a solution (bounds within 5 cm, limits, kinematics) and takes it as
+OPTIMAL_INACCURATE, or falls back. On 56 capped speed QPs of the AV2 log replays, the
+iterate's objective was within 2.4e-3 of the converged one, its positions within 0.37 m
+(median 0.08 m). The QPs that reach the cap are emergency-braking ones: acceleration,
+jerk and hard s-bounds active at once, ADMM's hard case."""
 SOLVER_TIGHT = SolverConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=50_000, polish=True)
 """Tight tolerances: what the cvxpy agreement tests solve at."""
 

@@ -19,10 +19,13 @@ A cycle (:meth:`Planner.plan`):
    projected on the path as ST footprints, decided (yield / overtake, see
    :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
    blocking static actors; the speed QP: v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
-   / |kappa|), yaw_rate_comfort / |kappa|, sqrt(yaw_accel_comfort / |dkappa/ds|)), lowered ahead of lower values at ``v_ref_decel_mps2``; hard cap
-   sqrt(a_lat_max / |kappa|), never below what the hardest braking reaches; both the lowest
-   values within 2 m of the free profile's positions. Where the solution drives faster than
-   the caps at its own positions, the QP is solved once more with the values read there.
+   / |kappa|), yaw_rate_comfort / |kappa|, sqrt(yaw_accel_comfort / |dkappa/ds|)),
+   lowered ahead of lower values at ``v_ref_decel_mps2`` and never below braking at
+   ``v_ref_brake_mps2`` from the ego's speed; braking past ``a_comfort_min`` is a penalized
+   slack; hard cap sqrt(a_lat_max / |kappa|), never below what the hardest braking
+   reaches; both the lowest values within 2 m of the free profile's positions. Where the
+   solution drives faster than the caps at its own positions, the QP is solved once more
+   with the values read there.
    The reference also approaches the hard upper bounds and the following distance of
    likely actors (:func:`_approach`), so that the cost does not fight the bounds.
 4. Fallback chain, each step validated before it is accepted (an OSQP iterate stopped at
@@ -183,16 +186,15 @@ class Planner:
         self.speed_qp = SpeedQP(config.speed.num_steps, config.speed.dt_s, 0.0, config.speed_solver)
         self.previous: PlanResult | None = None
         # The last accepted speed QP solution, where and when: the next cycle's warm start.
-        self._speed_warm: tuple[QPResult, str, float] | None = None
-        self._cycle_scene_id = ""
-        self._cycle_time_s = math.nan
+        # The last accepted path QP solution, its reference line's lanes and first knot.
+        self._path_warm: tuple[QPResult, tuple[str, ...], float] | None = None
         self._route_lanes_cache: tuple[Scene | None, dict[int, set[str]]] = (None, {})
         self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
 
     def reset(self) -> None:
         """Forget the previous plan (a new episode); the workspaces are kept."""
         self.previous = None
-        self._speed_warm = None
+        self._path_warm = None
 
     def reference_line(self, lane_map: LaneMap, route: Sequence[str]) -> ReferenceLine:
         """The reference line of a route (cached per map and route)."""
@@ -269,8 +271,9 @@ class Planner:
     ) -> PlanResult:
         cfg = self.config
         stage = _Stage()
-        s_arr, l_arr = ref.project(ego.xy_m[None])
-        s0, l0 = float(s_arr[0]), float(l_arr[0])
+        # The ego is where its route starts (its lane, a little behind): a route that
+        # passes near itself again later must not pull it there.
+        s0, l0 = ref.project_near(ego.xy_m, ref.route_start_s_m)
         if abs(l0) > MAX_ROUTE_OFFSET_M or not ref.s_m[0] <= s0 <= ref.s_m[-1]:
             raise SceneError(
                 f"scene {scene.scene_id!r}: the SDV is {abs(l0):.1f} m from its route "
@@ -358,8 +361,7 @@ class Planner:
             v_cap = np.maximum(_interval_min(path.arc_m, v_cap_along, lo, hi), brake_v + 0.1)
             return v_ref, v_cap
 
-        warm = self._shifted_speed_warm_start(scene, t)
-        profile = self._solve_speed(sb, v0, a0, s_free, caps, reach, stage, warm)
+        profile = self._solve_speed(sb, v0, a0, s_free, caps, reach, stage)
         if profile is None:
             # Hard actor bounds moved within reach (fences and the path's end stay), then
             # every actor bound made soft.
@@ -368,7 +370,7 @@ class Planner:
                 (sb.within_reach(reach.s_min_m, reach.s_max_m, keep), "moved within reach"),
                 (sb.relaxed(cfg.speed, keep, reach.s_min_m, reach.s_max_m), "softened"),
             ):
-                profile = self._solve_speed(relaxed, v0, a0, s_free, caps, reach, stage, None)
+                profile = self._solve_speed(relaxed, v0, a0, s_free, caps, reach, stage)
                 if profile is not None:
                     stage.worse(
                         PlanStatus.RELAXED,
@@ -447,6 +449,7 @@ class Planner:
             ddl0 = float(np.clip(kappa0 - kappa_ref[0], ddl_lo[0], ddl_hi[0]))
         accepted: QPResult | None = None
         status = "failed"
+        qp_warm = self._shifted_path_warm_start(ref, knots)
         iterations = pc.occupancy_iterations
         i = 0
         while i < iterations:
@@ -471,7 +474,7 @@ class Planner:
                 w_ref=pc.w_ref,
                 ddl0_1pm=ddl0,
             )
-            res = self.path_qp.solve(data)
+            res = self.path_qp.solve(data, qp_warm if i == 1 else None)
             stage.add(res, path=True)
             status = res.status.value
             if not (res.status.ok or res.status is QPStatus.MAX_ITER):
@@ -491,6 +494,7 @@ class Planner:
             if step < _CONVERGED_M:
                 break
         if accepted is not None:
+            self._path_warm = (accepted, ref.lane_ids, float(knots[0]))
             if accepted.status is not QPStatus.OPTIMAL:
                 stage.worse(
                     PlanStatus.OPTIMAL_INACCURATE,
@@ -523,8 +527,11 @@ class Planner:
         return _path_plan(ref, knots, lat, dl, ddl, bounds), stop_s
 
     def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
-        """The previous plan's path curvature where the ego is now, if that plan is recent,
-        of this scene's SDV, and the ego is on its path (within 0.5 m of a knot)."""
+        """The previous plan's path curvature where the ego is now, if any.
+
+        Only a recent plan of this scene's SDV counts, with the ego on its path (within
+        0.5 m of a knot).
+        """
         prev = self.previous
         if prev is None or prev.scene_id != scene.scene_id or prev.sdv_id != scene.sdv_id:
             return None
@@ -534,6 +541,20 @@ class Planner:
         d = np.linalg.norm(prev.path.xy_m - ego.xy_m, axis=1)
         k = int(np.argmin(d))
         return float(prev.path.kappa[k]) if d[k] <= 0.5 else None
+
+    def _shifted_path_warm_start(self, ref: ReferenceLine, knots: FloatArray) -> QPResult | None:
+        """The last path QP solution moved to these knots, if there is a fitting one.
+
+        It must be on the same reference line and at most half the path back (else OSQP
+        starts from its last iterate).
+        """
+        if self._path_warm is None:
+            return None
+        res, lane_ids, first_knot = self._path_warm
+        steps = round((float(knots[0]) - first_knot) / self.config.path.ds_m)
+        if lane_ids != ref.lane_ids or not 0 <= steps <= len(knots) // 2:
+            return None
+        return self.path_qp.shifted(res, steps)
 
     def _path_warm_start(self, ref: ReferenceLine, knots: FloatArray) -> FloatArray | None:
         """The previous plan's offsets at these knots: the first linearization point."""
@@ -587,12 +608,13 @@ class Planner:
         caps: Any,
         reach: _Reach,
         stage: _Stage,
-        warm: QPResult | None,
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """(s, v, a) of the speed QP (see the module docstring), or None if it failed.
 
         An iterate at OSQP's iteration cap is used when it passes the same checks as a
-        solution (OPTIMAL_INACCURATE).
+        solution (OPTIMAL_INACCURATE). OSQP starts from its last iterate: the last solution
+        shifted in time was a worse start (on 482 speed QPs of closed-loop episodes, 91
+        reached the iteration cap from it, 48 from the last iterate).
         """
         cfg = self.config
         n = len(s_guess)
@@ -618,7 +640,7 @@ class Planner:
         v_ref, v_cap = reference(s_guess, s_guess)
         for attempt in range(2):
             data = self._speed_data(sb, v0, a0, v_ref, v_cap)
-            res = self.speed_qp.solve(data, warm if attempt == 0 else None)
+            res = self.speed_qp.solve(data)
             stage.add(res, path=False)
             if not (res.status.ok or res.status is QPStatus.MAX_ITER):
                 stage.note(f"speed QP {res.status.value} after {res.iterations} iterations")
@@ -644,20 +666,7 @@ class Planner:
                 f"speed QP stopped at its iteration cap ({res.iterations}); the iterate passed "
                 "the checks",
             )
-        self._speed_warm = (res, self._cycle_scene_id, self._cycle_time_s)
         return s, np.maximum(v, 0.0), a
-
-    def _shifted_speed_warm_start(self, scene: Scene, t: int) -> QPResult | None:
-        """The last speed solution moved to now, if it is from this scene and recent."""
-        self._cycle_scene_id = scene.scene_id
-        self._cycle_time_s = float(scene.timestamps_s[t])
-        if self._speed_warm is None:
-            return None
-        res, scene_id, time_s = self._speed_warm
-        steps = round((self._cycle_time_s - time_s) / self.config.speed.dt_s)
-        if scene_id != scene.scene_id or not 1 <= steps <= self.config.speed.num_steps // 2:
-            return None
-        return self.speed_qp.shifted(res, steps)
 
     def _previous_profile(
         self,
@@ -761,9 +770,11 @@ def _path_plan(
 
 
 def _comfort_speed(arc_m: FloatArray, kappa_1pm: FloatArray, limits: VehicleLimits) -> FloatArray:
-    """(n,) the speed along the path within the comfort limits of lateral acceleration (a =
-    v^2 kappa), yaw rate (v kappa) and the yaw acceleration of curvature changes (v^2
-    dkappa/ds; the a kappa part is small where these speeds bind)."""
+    """(n,) the speed along the path within the comfort limits.
+
+    Lateral acceleration (v^2 kappa), yaw rate (v kappa) and the yaw acceleration of
+    curvature changes (v^2 dkappa/ds; the a kappa part is small where these speeds bind).
+    """
     kappa_abs = np.maximum(np.abs(kappa_1pm), 1e-6)
     dkappa = np.gradient(kappa_1pm) / np.maximum(np.gradient(arc_m), 1e-3)
     dkappa_abs = np.maximum(np.abs(dkappa), 1e-6)

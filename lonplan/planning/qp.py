@@ -426,6 +426,28 @@ class PathQP:
         upper = np.concatenate([l_hi, dl_hi, ddl_hi, np.full(n - 1, rate), np.zeros(2 * n - 2)])
         return p_values, q, lower, upper
 
+    def shifted(self, result: QPResult, knots: int) -> QPResult:
+        """A solution moved ``knots`` knots back along s.
+
+        The warm start of the next cycle on the same reference line: the ego has moved on;
+        the last values are repeated.
+        """
+        n = self.num_knots
+        blocks = [_shift_block(result.x[k * n : (k + 1) * n], knots) for k in range(3)]
+        duals, start = [], 0
+        for length in [n] * 3 + [n - 1] * 3:
+            duals.append(_shift_block(result.y[start : start + length], knots))
+            start += length
+        return QPResult(
+            result.status,
+            np.concatenate(blocks),
+            np.concatenate(duals),
+            float("nan"),
+            0,
+            0.0,
+            "shifted",
+        )
+
     def solve(self, data: PathQPData, warm: QPResult | None = None) -> QPResult:
         """Solve an instance.
 
@@ -514,9 +536,7 @@ class SpeedQPData:
         if not (self.w_brake > 0 and np.isfinite(self.w_brake)):
             raise ConfigError(f"SpeedQPData.w_brake must be > 0, got {self.w_brake}")
         if not (self.w_brake_linear >= 0 and np.isfinite(self.w_brake_linear)):
-            raise ConfigError(
-                f"SpeedQPData.w_brake_linear must be >= 0, got {self.w_brake_linear}"
-            )
+            raise ConfigError(f"SpeedQPData.w_brake_linear must be >= 0, got {self.w_brake_linear}")
         set_ = object.__setattr__  # frozen: normalized copies are set once, here
         for name in ("v0_mps", "a0_mps2"):
             set_(self, name, _finite(f"SpeedQPData.{name}", getattr(self, name)))
@@ -644,8 +664,6 @@ class SpeedQP:
         r0 += 2 * n
         self._a_values: FloatArray = np.concatenate(vals).astype(np.float64)
         self.num_constraints = r0
-        # Row blocks (lengths), in order, for shifting duals in time.
-        self._row_blocks = [n] * 7 + [n - 1] * 4 + [n] * 2
         a_pattern = _Sparse(np.concatenate(rows), np.concatenate(cols), (r0, width))
         self._workspace = _Workspace(p_pattern, a_pattern, solver)
         self.last: QPResult | None = None
@@ -733,31 +751,6 @@ class SpeedQP:
             ]
         )
         return p_values, q, lower, upper
-
-    def shifted(self, result: QPResult, steps: int) -> QPResult:
-        """A solution moved ``steps`` time steps earlier: the warm start of the next cycle.
-
-        Every block of primal and dual variables is shifted (its last value repeated) and
-        the distances re-based to 0 at the new first step.
-        """
-        n = self.num_steps
-        blocks = [
-            _shift_block(result.x[k * n : (k + 1) * n], steps) for k in range(SPEED_BLOCKS)
-        ]
-        blocks[0] = blocks[0] - blocks[0][0]
-        duals, start = [], 0
-        for length in self._row_blocks:
-            duals.append(_shift_block(result.y[start : start + length], steps))
-            start += length
-        return QPResult(
-            result.status,
-            np.concatenate(blocks),
-            np.concatenate(duals),
-            float("nan"),
-            0,
-            0.0,
-            "shifted",
-        )
 
     def solve(self, data: SpeedQPData, warm: QPResult | None = None) -> QPResult:
         """Solve an instance.

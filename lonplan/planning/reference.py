@@ -158,6 +158,4 @@ def solve_speed_reference(
         if len(idx := later[np.isfinite(lo[1:])]):
             constraints.append(expr_lo[idx] >= lo[idx])
     problem = cp.Problem(cp.Minimize(cost), constraints)
-    return _solve(
-        problem, [s, v, a, sigma_u, sigma_l, sigma_b], data.objective, solver, start
-    )
+    return _solve(problem, [s, v, a, sigma_u, sigma_l, sigma_b], data.objective, solver, start)

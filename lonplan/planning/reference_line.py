@@ -180,6 +180,23 @@ class ReferenceLine:
         lateral = -d[:, 0] * sn + d[:, 1] * c
         return self.s_m[idx] + along, lateral
 
+    def project_near(self, point_m: FloatArray, s_hint_m: float) -> tuple[float, float]:
+        """Frenet coordinates (s, l) of one world point (2,) on the stretch nearest ``s_hint_m``.
+
+        A route may come back near itself (SUMO routes loop around blocks): among the
+        stations within 3 m of the nearest distance, the one closest in s to the hint is
+        taken, so that the ego does not jump onto a later pass of its route.
+        """
+        pt = np.asarray(point_m, dtype=np.float64).reshape(2)
+        d_min, _ = self._tree.query(pt)
+        near = np.asarray(self._tree.query_ball_point(pt, float(d_min) + 3.0), dtype=np.int64)
+        k = int(near[np.argmin(np.abs(self.s_m[near] - s_hint_m))])
+        d = pt - self.xy_m[k]
+        h = self.heading_rad[k]
+        along = d[0] * np.cos(h) + d[1] * np.sin(h)
+        lateral = -d[0] * np.sin(h) + d[1] * np.cos(h)
+        return float(self.s_m[k] + along), float(lateral)
+
     def to_world(self, s_m: FloatArray, l_m: FloatArray) -> FloatArray:
         """World points (N,2) of Frenet coordinates (N,) each (interpolated, clamped in s)."""
         s = np.asarray(s_m, dtype=np.float64)

@@ -289,8 +289,10 @@ class SumoWorld:
     def lane_chain(
         self, vehicle_id: str, lane_id: str, route_index: int, max_length_m: float
     ) -> LaneChain:
-        """The lane chain of a vehicle's route from its lane, ``max_length_m`` long at least,
-        on the lanes of its class (a car's never runs along a bike lane)."""
+        """The lane chain of a vehicle's route from its lane, ``max_length_m`` long at least.
+
+        Only lanes of its class are used: a car's chain never runs along a bike lane.
+        """
         vtype = self.types.get(self.api.vehicle.getTypeID(vehicle_id))
         routes = self._class_routes.get(vtype.vclass if vtype else "", self.routes)
         return routes.chain(self.route_of(vehicle_id), route_index, lane_id, max_length_m)
@@ -305,11 +307,25 @@ class SumoWorld:
         if self.sdv_id is None:
             raise SimulationError("snapshot: no SDV chosen")
         tc = self.api.constants
-        results: Mapping[str, Mapping[int, object]] = (
-            self.api.vehicle.getContextSubscriptionResults(self.sdv_id)
+        veh = self.api.vehicle
+        results: dict[str, Mapping[int, object]] = dict(
+            veh.getContextSubscriptionResults(self.sdv_id) or {}
         )
         if self.sdv_id not in results:
-            raise SimulationError(f"snapshot: the SDV {self.sdv_id!r} is not in the simulation")
+            # SUMO leaves the ego out of its own context on some junction lanes after a
+            # moveToXY: read it directly.
+            if self.sdv_id not in veh.getIDList():
+                raise SimulationError(f"snapshot: the SDV {self.sdv_id!r} is not in the simulation")
+            s = self.sdv_id
+            results[s] = {
+                tc.VAR_POSITION: veh.getPosition(s),
+                tc.VAR_ANGLE: veh.getAngle(s),
+                tc.VAR_SPEED: veh.getSpeed(s),
+                tc.VAR_SPEED_LAT: veh.getLateralSpeed(s),
+                tc.VAR_TYPE: veh.getTypeID(s),
+                tc.VAR_LANE_ID: veh.getLaneID(s),
+                tc.VAR_ROUTE_INDEX: veh.getRouteIndex(s),
+            }
         ids = [self.sdv_id, *sorted(v for v in results if v != self.sdv_id)]
         rows = [results[v] for v in ids]
         front = np.array([r[tc.VAR_POSITION] for r in rows], dtype=np.float64).reshape(-1, 2)

@@ -11,7 +11,14 @@ from lonplan.map import LaneMap
 from lonplan.planning.reference_line import ReferenceLine, check_route, route_from_log
 from lonplan.scene import Scene
 from tests.planning.scenes import road, single_lane
-from tests.synthetic import fork_map, lane_from_centerline, roundabout_map, straight, track_along
+from tests.synthetic import (
+    arc,
+    fork_map,
+    lane_from_centerline,
+    roundabout_map,
+    straight,
+    track_along,
+)
 
 
 def test_frenet_round_trip_on_a_curve():
@@ -142,3 +149,25 @@ def test_reference_line_is_smooth_through_kinks_and_cusps():
     # The first route lane starts at s = 0 and the stations run past the route end.
     assert ref.s_m[0] < 0.0 < ref.route_end_s_m < ref.s_m[-1]
     assert s_raw.min() == pytest.approx(0.0, abs=0.1)
+
+
+def test_projection_near_the_route_start_on_a_looping_route():
+    # Out along y = 0, a U-turn of radius 4, back along y = 8: a point at y = 4.5 is nearer
+    # the way back, but the ego is where its route starts.
+    out = straight(0.0, 50.0, 0.0, n=11)
+    turn = arc((50.0, 4.0), 4.0, -np.pi / 2, np.pi / 2, n=20)
+    back = straight(50.0, 0.0, 8.0, n=11)
+    lane_map = LaneMap(
+        [
+            lane_from_centerline("A", out, successors=("B",)),
+            lane_from_centerline("B", turn, successors=("C",)),
+            lane_from_centerline("C", back),
+        ],
+        map_id="loop",
+    )
+    ref = ReferenceLine.from_lanes(lane_map, ["A", "B", "C"])
+    point = np.array([10.0, 4.5])
+    s_any, _ = ref.project(point[None])
+    assert s_any[0] > 60.0  # the nearest station is on the way back
+    s, lat = ref.project_near(point, ref.route_start_s_m)
+    assert s == pytest.approx(10.0, abs=0.3) and lat == pytest.approx(4.5, abs=0.3)
