@@ -183,14 +183,19 @@ class ReferenceLine:
     def project_near(self, point_m: FloatArray, s_hint_m: float) -> tuple[float, float]:
         """Frenet coordinates (s, l) of one world point (2,) on the stretch nearest ``s_hint_m``.
 
-        A route may come back near itself (SUMO routes loop around blocks): among the
-        stations within 3 m of the nearest distance, the one closest in s to the hint is
-        taken, so that the ego does not jump onto a later pass of its route.
+        A route may come back near itself (SUMO routes loop around blocks): the stations
+        within 3 m of the nearest distance form one run of consecutive stations per pass;
+        the nearest station of the pass closest in s to the hint is taken, so that the ego
+        does not jump onto a later pass of its route.
         """
         pt = np.asarray(point_m, dtype=np.float64).reshape(2)
         d_min, _ = self._tree.query(pt)
-        near = np.asarray(self._tree.query_ball_point(pt, float(d_min) + 3.0), dtype=np.int64)
-        k = int(near[np.argmin(np.abs(self.s_m[near] - s_hint_m))])
+        near = np.sort(
+            np.asarray(self._tree.query_ball_point(pt, float(d_min) + 3.0), dtype=np.int64)
+        )
+        passes = np.split(near, np.flatnonzero(np.diff(near) > 1) + 1)
+        best = min(passes, key=lambda idx: float(np.min(np.abs(self.s_m[idx] - s_hint_m))))
+        k = int(best[np.argmin(np.linalg.norm(self.xy_m[best] - pt, axis=1))])
         d = pt - self.xy_m[k]
         h = self.heading_rad[k]
         along = d[0] * np.cos(h) + d[1] * np.sin(h)

@@ -171,3 +171,10 @@ def test_projection_near_the_route_start_on_a_looping_route():
     assert s_any[0] > 60.0  # the nearest station is on the way back
     s, lat = ref.project_near(point, ref.route_start_s_m)
     assert s == pytest.approx(10.0, abs=0.3) and lat == pytest.approx(4.5, abs=0.3)
+    # On a route that does not loop, the same as the plain projection.
+    for x in (3.0, 20.0, 47.0):
+        p = np.array([x, -1.2])
+        s_plain, l_plain = ref.project(p[None])
+        assert ref.project_near(p, ref.route_start_s_m) == pytest.approx(
+            (float(s_plain[0]), float(l_plain[0])), abs=1e-9
+        )
