@@ -185,7 +185,6 @@ class Planner:
         self.path_qp = PathQP(config.path.num_knots, config.path.ds_m, config.path_solver)
         self.speed_qp = SpeedQP(config.speed.num_steps, config.speed.dt_s, 0.0, config.speed_solver)
         self.previous: PlanResult | None = None
-        # The last accepted speed QP solution, where and when: the next cycle's warm start.
         # The last accepted path QP solution, its reference line's lanes and first knot.
         self._path_warm: tuple[QPResult, tuple[str, ...], float] | None = None
         self._route_lanes_cache: tuple[Scene | None, dict[int, set[str]]] = (None, {})

@@ -288,3 +288,23 @@ def test_qp_refuses_data_of_another_size():
         PathQP(N_PATH + 1, DS).solve(data)
     with pytest.raises(ConfigError, match="headway"):
         SpeedQP(N_SPEED, DT, 2.0).solve(random_speed(np.random.default_rng(0)))
+
+
+def test_path_solution_shifted_along_s_warm_starts_the_next_cycle():
+    rng = np.random.default_rng(11)
+    qp = PathQP(N_PATH, DS, SOLVER_TIGHT)
+    data = random_path(rng)
+    first = qp.solve(data)
+    moved = qp.shifted(first, 4)
+    n = N_PATH
+    for k in range(3):
+        block = moved.x[k * n : (k + 1) * n]
+        np.testing.assert_array_equal(block[:-4], first.x[k * n + 4 : (k + 1) * n])
+        assert (block[-4:] == first.x[(k + 1) * n - 1]).all()
+    assert moved.y.shape == first.y.shape == (qp.num_constraints,)
+    # The same optimum from the shifted start as from a fresh workspace.
+    nxt = random_path(rng)
+    warm = qp.solve(nxt, moved)
+    cold = PathQP(N_PATH, DS, SOLVER_TIGHT).solve(nxt)
+    assert warm.status is cold.status is QPStatus.OPTIMAL
+    assert agree(warm.objective, cold.objective)
