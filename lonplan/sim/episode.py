@@ -67,6 +67,8 @@ from lonplan.sim.world import HistoryBuffer, Snapshot, SumoWorld, collision_log_
 
 _SDV_RETRY_STEPS = 10
 _SDV_RETRIES = 30
+ARRIVAL_M = 1.0
+"""The SDV has arrived when it is this close to its route's end."""
 
 
 @dataclass(frozen=True)
@@ -218,6 +220,12 @@ class RouteProgress:
         """Progress (m) from the start after moving to ``xy_m``; never decreases."""
         self.s_m = max(self.s_m, self._project(np.asarray(xy_m), self.s_m))
         return self.s_m - self.start_s_m
+
+    @property
+    def arrived(self) -> bool:
+        """Whether the SDV has reached its route's end (within ``ARRIVAL_M``)."""
+        st = self.chain.stations_s_m
+        return len(st) >= 2 and self.s_m >= float(st[-1]) - ARRIVAL_M
 
 
 @dataclass(frozen=True, eq=False)
@@ -503,6 +511,11 @@ def _drive(
         snaps.append(snap)
         motions.append(motion)
         if k == config.num_steps:
+            break
+        if driver.controls and progress.arrived:
+            # SUMO removes a vehicle at its route's end, but not one that it no longer
+            # moves itself: the moved SDV would drive on past the network's edge.
+            ended = "route_end"
             break
         if driver.controls:
             assert motion is not None

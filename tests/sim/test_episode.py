@@ -91,3 +91,17 @@ def test_a_full_episode_with_the_planner(predictor):
     m = episode_metrics(trace, config)
     assert m["plan_cycles"] == 100 and m["cycles_with_trajectory"] == 100
     assert m["steps"] == 201
+
+
+def test_route_progress_arrives_at_the_route_end():
+    from lonplan.sim.episode import RouteProgress
+    from lonplan.sim.routes import LaneChain
+
+    line = np.stack([np.linspace(0.0, 30.0, 31), np.zeros(31)], axis=1)
+    chain = LaneChain(("A",), line, np.linspace(0.0, 30.0, 31), np.zeros(31, dtype=np.int64))
+    progress = RouteProgress(chain, np.array([5.0, 0.3]))
+    assert progress.update(np.array([20.0, -0.2])) == pytest.approx(15.0)
+    assert not progress.arrived
+    assert progress.update(np.array([10.0, 0.0])) == pytest.approx(15.0)  # never decreases
+    progress.update(np.array([29.5, 0.0]))
+    assert progress.arrived
