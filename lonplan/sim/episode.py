@@ -473,6 +473,9 @@ def _drive(
         corners = sdv_corners(center, heading, length, width)
         on = bool(drivable.contains(corners).all())
         ids = snap.ids[1:]
+        if k == 0:
+            # A contact at the handover is SUMO's driving, not the driver's: not counted.
+            touching = {ids[j] for j in np.flatnonzero(hits)}
         for j in np.flatnonzero(hits):
             vid = ids[j]
             if vid in touching:
