@@ -64,9 +64,15 @@ def tangent_heading(polyline_m: FloatArray) -> FloatArray:
 
 
 def box_corners(
-    center_m: FloatArray, heading_rad: FloatArray, length_m: float, width_m: float
+    center_m: FloatArray,
+    heading_rad: FloatArray,
+    length_m: float | FloatArray,
+    width_m: float | FloatArray,
 ) -> FloatArray:
     """Corners (T,4,2) of oriented rectangles centred at (T,2) with headings (T,).
+
+    Sizes are scalars, or per box with a trailing axis of 1 ((T,1)), so that they
+    broadcast against the (T,2) offsets.
 
     Corner order: front-left, rear-left, rear-right, front-right (counter-clockwise).
     """

@@ -597,18 +597,26 @@ def _manifest(source: str, config: EvaluationConfig, sources: Sequence[Source]) 
     }
 
 
-def _check_or_write_manifest(out: Path, manifest: dict[str, Any]) -> None:
-    path = out / MANIFEST
+def check_or_write_manifest(
+    out: Path,
+    manifest: dict[str, Any],
+    name: str = MANIFEST,
+    read: Callable[[Path], dict[str, Any]] | None = None,
+    what: str = "an evaluation",
+) -> None:
+    """Write a run's manifest ``out/name``, or check that the one there matches it.
+
+    A resumed run must have the same settings and scenes (:class:`ConfigError` if not);
+    ``read`` reads and validates the manifest there (default: :func:`read_manifest`),
+    ``what`` names the run in the errors.
+    """
+    path = out / name
     if path.exists():
-        previous = read_manifest(out)
+        previous = (read or read_manifest)(out)
         if previous["config"] != manifest["config"]:
-            raise ConfigError(
-                f"{out}: holds an evaluation with other settings ({path}); use a new --out"
-            )
+            raise ConfigError(f"{out}: holds {what} with other settings ({path}); use a new --out")
         if [s["name"] for s in previous["scenes"]] != [s["name"] for s in manifest["scenes"]]:
-            raise ConfigError(
-                f"{out}: holds an evaluation of other scenes ({path}); use a new --out"
-            )
+            raise ConfigError(f"{out}: holds {what} of other scenes ({path}); use a new --out")
         return
     write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
 
@@ -741,7 +749,7 @@ def evaluate(
     sources = find_sources(source)
     manifest = _manifest(str(source), config, sources)
     out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_manifest(out, manifest)
+    check_or_write_manifest(out, manifest)
     names = part_names(sources)
     part_dir = out / PARTS
     computed, existing = run_scene_parts(

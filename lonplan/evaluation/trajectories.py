@@ -73,6 +73,7 @@ from lonplan.evaluation.metrics import calibration, scene_bootstrap
 from lonplan.evaluation.runner import (
     ActorFrame,
     EvaluationConfig,
+    check_or_write_manifest,
     part_names,
     run_scene_parts,
     select_actor_frames,
@@ -1023,23 +1024,6 @@ def read_manifest(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
-def _check_or_write_manifest(out: Path, manifest: dict[str, Any]) -> None:
-    path = out / MANIFEST
-    if path.exists():
-        previous = read_manifest(out)
-        if previous["config"] != manifest["config"]:
-            raise ConfigError(
-                f"{out}: holds a trajectory evaluation with other settings ({path}); use a "
-                "new --out"
-            )
-        if [s["name"] for s in previous["scenes"]] != [s["name"] for s in manifest["scenes"]]:
-            raise ConfigError(
-                f"{out}: holds a trajectory evaluation of other scenes ({path}); use a new --out"
-            )
-        return
-    write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
-
-
 def _check_model_paths(config: TrajectoryEvalConfig) -> None:
     for name, path in (("lon", config.model_path), ("mtp", config.mtp_model_path)):
         if name in config.methods and path is not None and not Path(path).is_file():
@@ -1098,7 +1082,13 @@ def evaluate_trajectories(
     out = Path(out_dir)
     sources = find_sources(source)
     out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_manifest(out, _manifest(str(source), config, sources))
+    check_or_write_manifest(
+        out,
+        _manifest(str(source), config, sources),
+        MANIFEST,
+        read_manifest,
+        "a trajectory evaluation",
+    )
     names = part_names(sources)
     part_dir = out / PARTS
     computed, existing = run_scene_parts(

@@ -525,11 +525,10 @@ class Planner:
             )
         return _path_plan(ref, knots, lat, dl, ddl, bounds), stop_s
 
-    def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
-        """The previous plan's path curvature where the ego is now, if any.
+    def _recent_previous(self, scene: Scene, t: int) -> tuple[PlanResult, float] | None:
+        """The previous plan and its age, if there is a recent one.
 
-        Only a recent plan of this scene's SDV counts, with the ego on its path (within
-        0.5 m of a knot).
+        It must be of this scene's SDV, older than 0 and at most ``previous_plan_max_age_s``.
         """
         prev = self.previous
         if prev is None or prev.scene_id != scene.scene_id or prev.sdv_id != scene.sdv_id:
@@ -537,6 +536,18 @@ class Planner:
         elapsed = float(scene.timestamps_s[t]) - prev.time_s
         if not 0.0 < elapsed <= self.config.previous_plan_max_age_s:
             return None
+        return prev, elapsed
+
+    def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
+        """The previous plan's path curvature where the ego is now, if any.
+
+        Only a recent plan of this scene's SDV counts (:meth:`_recent_previous`), with the
+        ego on its path (within 0.5 m of a knot).
+        """
+        recent = self._recent_previous(scene, t)
+        if recent is None:
+            return None
+        prev, _ = recent
         d = np.linalg.norm(prev.path.xy_m - ego.xy_m, axis=1)
         k = int(np.argmin(d))
         return float(prev.path.kappa[k]) if d[k] <= 0.5 else None
@@ -676,12 +687,10 @@ class Planner:
         sb: SpeedBounds,
         v_cap: FloatArray,
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-        prev = self.previous
-        if prev is None or prev.scene_id != scene.scene_id or prev.sdv_id != scene.sdv_id:
+        recent = self._recent_previous(scene, t)
+        if recent is None:
             return None
-        elapsed = float(scene.timestamps_s[t]) - prev.time_s
-        if not 0.0 < elapsed <= self.config.previous_plan_max_age_s:
-            return None
+        prev, elapsed = recent
         tr = prev.trajectory
         s, v, a = shifted_profile(
             tr.t_s, tr.s_m, tr.v_mps, tr.a_mps2, elapsed, times, self.config.limits

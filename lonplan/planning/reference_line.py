@@ -38,6 +38,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 import shapely
 from scipy.interpolate import make_smoothing_spline
 from scipy.spatial import cKDTree
@@ -172,7 +173,12 @@ class ReferenceLine:
         """
         pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
         _, idx = self._tree.query(pts)
-        idx = np.asarray(idx, dtype=np.int64)
+        return self._frenet_at(pts, np.asarray(idx, dtype=np.int64))
+
+    def _frenet_at(
+        self, pts: FloatArray, idx: npt.NDArray[np.int64]
+    ) -> tuple[FloatArray, FloatArray]:
+        """(s, l) (N,) of points (N,2), refined along the tangent of their stations (N,)."""
         d = pts - self.xy_m[idx]
         h = self.heading_rad[idx]
         c, sn = np.cos(h), np.sin(h)
@@ -195,12 +201,9 @@ class ReferenceLine:
         )
         passes = np.split(near, np.flatnonzero(np.diff(near) > 1) + 1)
         best = min(passes, key=lambda idx: float(np.min(np.abs(self.s_m[idx] - s_hint_m))))
-        k = int(best[np.argmin(np.linalg.norm(self.xy_m[best] - pt, axis=1))])
-        d = pt - self.xy_m[k]
-        h = self.heading_rad[k]
-        along = d[0] * np.cos(h) + d[1] * np.sin(h)
-        lateral = -d[0] * np.sin(h) + d[1] * np.cos(h)
-        return float(self.s_m[k] + along), float(lateral)
+        k = best[np.argmin(np.linalg.norm(self.xy_m[best] - pt, axis=1))]
+        s, lateral = self._frenet_at(pt[None], np.array([k], dtype=np.int64))
+        return float(s[0]), float(lateral[0])
 
     def to_world(self, s_m: FloatArray, l_m: FloatArray) -> FloatArray:
         """World points (N,2) of Frenet coordinates (N,) each (interpolated, clamped in s)."""

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lonplan.geometry import FloatArray
+from lonplan.geometry import FloatArray, box_corners
 from lonplan.planning.config import SpeedQPConfig, VehicleLimits
 from lonplan.planning.result import Decision
 from lonplan.timing import TimedTrajectory
@@ -201,8 +201,11 @@ def st_footprints(
     hi = np.full((len(owners), n), -np.inf)
     p_idx, t_idx = np.nonzero(near)
     if len(p_idx):
-        corners = _boxes(
-            xy_a[p_idx, t_idx], heading_a[p_idx, t_idx], sizes[p_idx, 0], sizes[p_idx, 1]
+        corners = box_corners(
+            xy_a[p_idx, t_idx],
+            heading_a[p_idx, t_idx],
+            sizes[p_idx, 0, None],
+            sizes[p_idx, 1, None],
         )
         s, off = path.project(corners)
         p_lo, p_hi, hit = _clip_to_strip(s, off, half_width_m)
@@ -226,24 +229,6 @@ def st_footprints(
                 )
             )
     return out
-
-
-def _boxes(
-    center_m: FloatArray, heading_rad: FloatArray, length_m: FloatArray, width_m: FloatArray
-) -> FloatArray:
-    """Corners (N,4,2) of boxes with per-box sizes (N,) (order of :func:`box_corners`)."""
-    c, s = np.cos(heading_rad), np.sin(heading_rad)
-    forward = np.stack([c, s], axis=-1) * (length_m / 2.0)[:, None]
-    left = np.stack([-s, c], axis=-1) * (width_m / 2.0)[:, None]
-    return np.stack(
-        [
-            center_m + forward + left,
-            center_m - forward + left,
-            center_m - forward - left,
-            center_m + forward - left,
-        ],
-        axis=-2,
-    )
 
 
 def free_profile(

@@ -249,7 +249,7 @@ class EpisodeTrace:
         cycles: one record per planning cycle.
         snapshots: the per-step snapshots (for figures).
         motions: (T,) the motion followed at each step (None under SUMO's control).
-        ended: ``"duration"``, ``"route_end"`` or ``"sdv_off_road"`` (SUMO lost the SDV).
+        ended: ``"duration"`` or ``"route_end"``.
         sumo_collisions: collisions SUMO logged among all vehicles (SDV included).
         timings_s: wall time of the phases (build, warmup, loop, total) and the CPU
             seconds of the episode (``cpu``: this process and SUMO's tools, independent of
@@ -441,13 +441,7 @@ def _drive(
             if not world.sdv_present():
                 ended = "route_end"
                 break
-            try:
-                snap = world.snapshot()
-            except SimulationError:
-                # SUMO keeps the SDV but no longer has it on the road (a moveToXY it could
-                # not map onto the route): the episode ends here, recorded as such.
-                ended = "sdv_off_road"
-                break
+            snap = world.snapshot()
             history.push(snap)
         now = snap.time_s - t0
         center, heading, speed = (

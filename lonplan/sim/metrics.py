@@ -75,7 +75,6 @@ EPISODE_KEYS: tuple[str, ...] = (
 
 AGGREGATE_KEYS: tuple[str, ...] = (
     "episodes",
-    "episodes_off_road",
     "steps",
     "distance_km",
     "at_fault_collisions",
@@ -182,7 +181,6 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     ttc = [float(e["min_ttc_s"]) for e in episodes]
     return {
         "episodes": n,
-        "episodes_off_road": sum(e.get("ended") == "sdv_off_road" for e in episodes),
         "steps": steps,
         "distance_km": round(km, 4),
         "at_fault_collisions": total("at_fault_collisions"),

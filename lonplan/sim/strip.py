@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from lonplan.geometry import FloatArray
+from lonplan.geometry import box_corners
 from lonplan.map.lane_map import LaneMap
 from lonplan.sim.episode import EpisodeTrace
 
@@ -53,7 +53,9 @@ def plot_strip(
         ax.add_collection(
             PolyCollection(rings, facecolors="#e3e3e3", edgecolors="#c4c4c4", linewidths=0.4)
         )
-        boxes = _boxes(snap.center_m, snap.heading_rad, snap.length_m, snap.width_m)
+        boxes = box_corners(
+            snap.center_m, snap.heading_rad, snap.length_m[:, None], snap.width_m[:, None]
+        )
         touching = {e.actor_id for e in trace.collisions if abs(e.time_s - trace.time_s[k]) < 1.0}
         colors = ["#d62728"] + ["#222222" if vid in touching else "#4a78b5" for vid in snap.ids[1:]]
         ax.add_collection(PolyCollection(list(boxes), facecolors=colors, edgecolors="none"))
@@ -83,14 +85,3 @@ def plot_strip(
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
     return out
-
-
-def _boxes(
-    center_m: FloatArray, heading_rad: FloatArray, length_m: FloatArray, width_m: FloatArray
-) -> FloatArray:
-    """(A,4,2) corners of boxes with their own sizes (A,)."""
-    forward = np.stack([np.cos(heading_rad), np.sin(heading_rad)], axis=1)
-    left = np.stack([-forward[:, 1], forward[:, 0]], axis=1)
-    f = forward * (0.5 * length_m)[:, None]
-    w = left * (0.5 * width_m)[:, None]
-    return np.stack([center_m + f + w, center_m - f + w, center_m - f - w, center_m + f - w], 1)

@@ -52,7 +52,7 @@ from matplotlib.patches import Patch
 
 from lonplan.config import PATHS_PAPER, PathConfig
 from lonplan.errors import ConfigError, SceneError, SceneWarning
-from lonplan.geometry import FloatArray
+from lonplan.geometry import FloatArray, box_corners
 from lonplan.io.atomic import atomic_path
 from lonplan.io.sources import find_sources
 from lonplan.labels import occupancy_labels
@@ -510,24 +510,6 @@ def _draw_cells(ax: Axes, paths: Sequence[LanePath], labels: Int8Array) -> set[i
     return present
 
 
-def _boxes(
-    center_m: FloatArray, heading_rad: FloatArray, length_m: FloatArray, width_m: FloatArray
-) -> FloatArray:
-    """Corners (A,4,2) of boxes with centers (A,2), headings (A,) and sizes (A,) each."""
-    c, s = np.cos(heading_rad), np.sin(heading_rad)
-    forward = np.stack([c, s], axis=-1) * (0.5 * length_m)[:, None]
-    left = np.stack([-s, c], axis=-1) * (0.5 * width_m)[:, None]
-    return np.stack(
-        [
-            center_m + forward + left,
-            center_m - forward + left,
-            center_m - forward - left,
-            center_m + forward - left,
-        ],
-        axis=1,
-    )
-
-
 def _actor_color(scene: Scene, track_id: str, kind: ActorKind, actor_id: str | None) -> str:
     if track_id == actor_id:
         return _COLOR["actor"]
@@ -548,7 +530,7 @@ def _draw_actors(ax: Axes, scene: Scene, t: int, actor_id: str | None) -> set[Ac
     length = np.array([tr.length_m for tr in tracks])
     width = np.array([tr.width_m for tr in tracks])
     colors = [_actor_color(scene, tr.track_id, tr.kind, actor_id) for tr in tracks]
-    corners = _boxes(xy, heading, length, width)
+    corners = box_corners(xy, heading, length[:, None], width[:, None])
 
     steps_back = max(1, round(HISTORY_S / scene.dt_s)) if scene.dt_s > 0 else 1
     segments, seg_colors = [], []
@@ -614,11 +596,8 @@ def _draw_future(ax: Axes, scene: Scene, actor_id: str, t: int, horizon_s: float
         path_effects=[patheffects.Stroke(linewidth=3.2, foreground="white"), patheffects.Normal()],
     )
     last = steps[-1]
-    box = _boxes(
-        track.xy_m[last][None, :],
-        track.heading_rad[last : last + 1],
-        np.array([track.length_m]),
-        np.array([track.width_m]),
+    box = box_corners(
+        track.xy_m[last][None, :], track.heading_rad[last : last + 1], track.length_m, track.width_m
     )
     ax.add_collection(
         PolyCollection(

@@ -101,3 +101,15 @@ def test_ttc_of_a_crossing_car():
         np.stack([20.0 + 0 * t, -20.0 + 10.0 * t], 1), math.pi / 2, 4.5, 2.0,
     )  # fmt: skip
     assert ttc == pytest.approx(t[np.argmax(hits)], abs=2e-4)
+
+
+def test_box_corners_take_per_box_sizes():
+    rng = np.random.default_rng(5)
+    center = rng.uniform(-10, 10, (6, 2))
+    heading = rng.uniform(-np.pi, np.pi, 6)
+    length, width = rng.uniform(2, 6, 6), rng.uniform(1, 3, 6)
+    many = box_corners(center, heading, length[:, None], width[:, None])
+    for k in range(6):
+        one = box_corners(center[k : k + 1], heading[k : k + 1], length[k], width[k])[0]
+        np.testing.assert_allclose(many[k], one)
+        assert shapely.Polygon(many[k]).area == pytest.approx(length[k] * width[k])
