@@ -149,6 +149,7 @@ class _Stage:
     notes: list[str] | None = None  # why a step failed, added to the next fallback's reason
     path_time_s: float = 0.0
     speed_time_s: float = 0.0
+    qp_cpu_s: float = 0.0
     path_iters: int = 0
     speed_iters: int = 0
 
@@ -165,6 +166,7 @@ class _Stage:
             self.reasons = [*(self.reasons or []), reason]
 
     def add(self, result: QPResult, path: bool) -> None:
+        self.qp_cpu_s += result.solve_cpu_s
         if path:
             self.path_time_s += result.solve_time_s
             self.path_iters += result.iterations
@@ -398,7 +400,7 @@ class Planner:
             status=stage.status,
             trajectory=trajectory,
             path=path,
-            solve_time_s=SolveTimes(stage.path_time_s, stage.speed_time_s, 0.0),
+            solve_time_s=SolveTimes(stage.path_time_s, stage.speed_time_s, 0.0, stage.qp_cpu_s),
             iterations=(stage.path_iters, stage.speed_iters),
             fallback_reason="; ".join(stage.reasons) if stage.reasons else None,
             decisions=decisions,
@@ -502,16 +504,26 @@ class Planner:
             x = accepted.x
             lat = np.clip(x[:n], bounds.lower_m, bounds.upper_m)
             return _path_plan(ref, knots, lat, x[n : 2 * n], x[2 * n :], bounds), None
-        # Fallback: the reference, the ego's offset fading out.
-        # Over at least 2 s, and long enough that the cosine blend's peak curvature, l0
-        # (pi / blend)^2 / 2, keeps the comfortable lateral acceleration at the ego's speed.
+        # Fallback: the reference, the ego's offset and heading error fading out: a cosine
+        # blend of l0 plus a cubic x (1 - x)^2 of the slope dl0, so the path starts where
+        # and as the ego points. Over at least 2 s, and long enough that the peak
+        # curvature, at most |l0| (pi / blend)^2 / 2 + 4 |dl0| / blend, keeps the
+        # comfortable lateral acceleration at the ego's speed.
         v = max(ego.v_mps, 0.0)
-        a_lat = cfg.limits.a_lat_comfort_mps2
-        blend = max(10.0, 2.0 * v, math.pi * v * math.sqrt(abs(l0) / (2.0 * a_lat)))
+        ddl_max = cfg.limits.a_lat_comfort_mps2 / max(v, 1e-3) ** 2
+        quad, lin = abs(l0) * math.pi**2 / 2.0, 4.0 * abs(dl0)
+        if quad > 0.0:
+            inv = (math.sqrt(lin**2 + 4.0 * quad * ddl_max) - lin) / (2.0 * quad)
+        else:
+            inv = ddl_max / lin if lin > 0.0 else math.inf
+        blend = max(10.0, 2.0 * v, 1.0 / inv)
         x = np.clip((knots - knots[0]) / blend, 0.0, 1.0)
-        lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x))
-        dl = -l0 * 0.5 * np.pi / blend * np.sin(np.pi * x)
-        ddl = -l0 * 0.5 * (np.pi / blend) ** 2 * np.cos(np.pi * x) * (x < 1.0)
+        inside = x < 1.0
+        lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x)) + dl0 * blend * x * (1.0 - x) ** 2
+        dl = -l0 * 0.5 * np.pi / blend * np.sin(np.pi * x) + dl0 * (1.0 - x) * (1.0 - 3.0 * x)
+        ddl = (
+            -l0 * 0.5 * (np.pi / blend) ** 2 * np.cos(np.pi * x) + dl0 / blend * (6.0 * x - 4.0)
+        ) * inside
         bad = (lat < bounds.lower_m - _PATH_TOL_M) | (lat > bounds.upper_m + _PATH_TOL_M)
         bad[0] = False
         stop_s = float(knots[np.argmax(bad)]) if bad.any() else None

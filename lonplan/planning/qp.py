@@ -93,6 +93,8 @@ class QPResult:
         iterations: ADMM iterations.
         solve_time_s: wall-clock time of the update and solve (setup included on the first).
         osqp_status: OSQP's own status string.
+        solve_cpu_s: CPU time of this thread over the same span: the solver's own cost,
+            which other processes on the same cores do not inflate.
     """
 
     status: QPStatus
@@ -102,6 +104,7 @@ class QPResult:
     iterations: int
     solve_time_s: float
     osqp_status: str
+    solve_cpu_s: float = 0.0
 
 
 def _finite(name: str, value: float) -> float:
@@ -174,11 +177,11 @@ class _Workspace:
         lower: FloatArray,
         upper: FloatArray,
         warm: tuple[FloatArray, FloatArray] | None,
-    ) -> tuple[QPStatus, FloatArray, FloatArray, int, float, str]:
-        start = time.perf_counter()
+    ) -> tuple[QPStatus, FloatArray, FloatArray, int, tuple[float, float], str]:
+        start, cpu_start = time.perf_counter(), time.thread_time()
         n, m = self.p_pattern.shape[0], self.a_pattern.shape[0]
         if (lower > upper + _BOUND_TOL).any():
-            elapsed = time.perf_counter() - start
+            elapsed = (time.perf_counter() - start, time.thread_time() - cpu_start)
             return QPStatus.INFEASIBLE, np.zeros(n), np.zeros(m), 0, elapsed, "bounds"
         # OSQP rejects l > u (it prints and keeps the old data): make rounding exact.
         upper = np.maximum(upper, lower)
@@ -207,7 +210,7 @@ class _Workspace:
                 )
             self._osqp.warm_start(x=wx, y=wy)
         res = self._osqp.solve(raise_error=False)
-        elapsed = time.perf_counter() - start
+        elapsed = (time.perf_counter() - start, time.thread_time() - cpu_start)
         status = _STATUS.get(res.info.status_val, QPStatus.FAILED)
         x = np.array(res.x, dtype=np.float64, copy=True)
         y = np.array(res.y, dtype=np.float64, copy=True)
@@ -459,7 +462,7 @@ class PathQP:
             p_values, q, self._a_values, lower, upper, None if warm is None else (warm.x, warm.y)
         )
         objective = data.objective(x) if status.ok else float("nan")
-        self.last = QPResult(status, x, y, objective, iters, elapsed, raw)
+        self.last = QPResult(status, x, y, objective, iters, elapsed[0], raw, elapsed[1])
         return self.last
 
 
@@ -763,5 +766,5 @@ class SpeedQP:
             p_values, q, self._a_values, lower, upper, None if warm is None else (warm.x, warm.y)
         )
         objective = data.objective(x) if status.ok else float("nan")
-        self.last = QPResult(status, x, y, objective, iters, elapsed, raw)
+        self.last = QPResult(status, x, y, objective, iters, elapsed[0], raw, elapsed[1])
         return self.last

@@ -168,11 +168,14 @@ class SolveTimes:
         path_s: all path QP solves (the occupancy iterations included).
         speed_s: all speed QP solves (relaxed re-solves included).
         total_s: the whole :func:`plan` call, building the cost map excluded.
+        qp_cpu_s: CPU seconds of all QP solves (this thread's: the wall times above also
+            count other processes that share the cores).
     """
 
     path_s: float
     speed_s: float
     total_s: float
+    qp_cpu_s: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -107,6 +107,8 @@ def _aggregate_table(predictor: str, agg: dict[str, Any]) -> str:
         "trajectory_share",
         "solve_time_s_p50",
         "solve_time_s_p99",
+        "solve_cpu_s_p50",
+        "solve_cpu_s_p99",
         "cycle_time_s_p50",
         "episode_wall_s_mean",
         "episode_cpu_s_mean",

@@ -133,10 +133,12 @@ class CycleRecord:
             it raised).
         has_trajectory: the planner returned a trajectory that could be followed.
         fallback: the planner used a fallback (status not OPTIMAL / OPTIMAL_INACCURATE).
-        solve_time_s: the QPs' solve time (path + speed), None without a QP.
+        solve_time_s: the QPs' solve time (path + speed, wall clock), None without a QP.
         cycle_time_s: wall time of the whole cycle (prediction, cost map, plan).
         reason: fallback reason or error message (and the violations), empty otherwise.
         violations: hard constraints or limits the planned trajectory does not respect.
+        solve_cpu_s: the same solves' CPU time (None without a QP): what they cost, where
+            the wall time also counts SUMO and the other episodes sharing the cores.
     """
 
     time_s: float
@@ -147,6 +149,7 @@ class CycleRecord:
     cycle_time_s: float
     reason: str = ""
     violations: int = 0
+    solve_cpu_s: float | None = None
 
 
 class Driver(abc.ABC):
@@ -322,6 +325,7 @@ class PlannerDriver(Driver):
             cycle_time_s=elapsed,
             reason=reason[:300],
             violations=len(result.violations),
+            solve_cpu_s=result.solve_time_s.qp_cpu_s,
         )
         return motion, record
 

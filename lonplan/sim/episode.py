@@ -8,7 +8,12 @@ Timeline of episode ``i`` (all at SUMO's 0.1 s step):
    (:meth:`SumoWorld.choose_sdv`: a passenger car with ``min_route_m`` of route left, the most
    junctions ahead), retrying every second for up to 30 s.
 3. ``history_s`` more seconds with SUMO still driving the SDV fill the history buffer
-   (predictors see a full history at the first cycle).
+   (predictors see a full history at the first cycle). From its choice on, SUMO drives the
+   SDV calmly, within the planner's limits (``sdv_accel_mps2``, ``sdv_decel_mps2``, no
+   driver imperfection, speed factor 1). The handover waits, up to ``handover_wait_s``, until
+   the SDV is on a lane outside a junction with ``handover_lane_left_s`` of driving left on
+   it: handed over inside a sharp junction turn, or just before one at speed, the driver
+   would inherit a state that no comfortable plan continues.
 4. ``duration_s`` seconds driven by the driver: every ``plan_period_s`` (0.2 s, 5 Hz) the
    scene is built from the buffer and the SDV's route lanes from its SUMO route, the driver
    plans, and at every 0.1 s step the SDV is moved to the plan's pose 0.1 s later
@@ -91,6 +96,12 @@ class SimConfig:
             scene (predicted); a throughput choice: at 5 Hz a vehicle enters it over a
             second before it can reach the SDV.
         min_route_m: the SDV needs this much route left when chosen.
+        sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
+            (the planner's ``a_max`` and a comfortable deceleration).
+        handover_lane_left_s: the handover needs this many seconds (at the SDV's speed, and
+            10 m at least) of its lane left ahead of it, outside junctions.
+        handover_wait_s: the longest wait for such a place after the history; then the
+            SDV is handed over wherever it is.
         route_lookahead_m: length of the route lanes handed to the planner.
         drivers: SUMO driver profile (``assertive`` or ``datagen``).
         plan_preset: the planner's config preset.
@@ -114,6 +125,10 @@ class SimConfig:
     radius_m: float = 80.0
     scene_radius_m: float = 60.0
     min_route_m: float = 200.0
+    sdv_accel_mps2: float = 2.0
+    sdv_decel_mps2: float = 3.5
+    handover_lane_left_s: float = 2.0
+    handover_wait_s: float = 10.0
     route_lookahead_m: float = 250.0
     drivers: str = "assertive"
     plan_preset: str = "default"
@@ -132,13 +147,24 @@ class SimConfig:
             )
         if self.drivers not in PROFILES:
             raise ConfigError(f"unknown drivers {self.drivers!r}; expected one of {list(PROFILES)}")
-        for name in ("warmup_s", "history_s", "duration_s", "plan_period_s", "ttc_horizon_s"):
+        for name in (
+            "warmup_s",
+            "history_s",
+            "duration_s",
+            "plan_period_s",
+            "ttc_horizon_s",
+            "handover_wait_s",
+        ):
             value = getattr(self, name)
             steps = value / STEP_S
             if not (np.isfinite(value) and value >= 0 and abs(steps - round(steps)) < 1e-6):
                 raise ConfigError(f"{name} must be a multiple of {STEP_S} s and >= 0, got {value}")
         if self.plan_period_s <= 0 or self.duration_s <= 0:
             raise ConfigError("plan_period_s and duration_s must be > 0")
+        for name in ("sdv_accel_mps2", "sdv_decel_mps2", "handover_lane_left_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be > 0, got {value}")
         if not (np.isfinite(self.traffic_factor) and self.traffic_factor > 0):
             raise ConfigError(f"traffic_factor must be > 0, got {self.traffic_factor}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
@@ -169,6 +195,10 @@ class SimConfig:
             "duration_s": self.duration_s,
             "drivers": self.drivers,
             "min_route_m": self.min_route_m,
+            "sdv_accel_mps2": self.sdv_accel_mps2,
+            "sdv_decel_mps2": self.sdv_decel_mps2,
+            "handover_lane_left_s": self.handover_lane_left_s,
+            "handover_wait_s": self.handover_wait_s,
         }
 
     def to_json(self) -> dict[str, object]:
@@ -335,7 +365,7 @@ def _run(
     episode_id = config.episode_id(index)
     kind = network_for_scene(config.network, index)
     settle_s = config.warmup_s + _SDV_RETRIES * _SDV_RETRY_STEPS * STEP_S
-    end_s = settle_s + config.history_s + config.duration_s + 1.0
+    end_s = settle_s + config.history_s + config.handover_wait_s + config.duration_s + 1.0
     profile = PROFILES[config.drivers]
     if inputs_cache is None:
         inputs = build_inputs(config.seed, index, kind, end_s, profile, work, config.traffic_factor)
@@ -375,10 +405,20 @@ def _run(
                 f"episode {episode_id}: no passenger car with {config.min_route_m} m of route "
                 f"left after {settle_s:.0f} s"
             )
-        world.set_sdv(sdv_id, controlled=False)
+        world.set_sdv(
+            sdv_id, controlled=False, calm=(config.sdv_accel_mps2, config.sdv_decel_mps2)
+        )
         world.step()
         history = HistoryBuffer(config.history_s)
         for _ in range(history.max_steps - 1):
+            history.push(world.snapshot())
+            world.step()
+        for _ in range(round(config.handover_wait_s / STEP_S)):
+            if not world.sdv_present():
+                raise SimulationError(f"episode {episode_id}: the SDV left before the handover")
+            speed = float(world.api.vehicle.getSpeed(sdv_id))
+            if world.sdv_lane_left_m() >= max(10.0, config.handover_lane_left_s * speed):
+                break
             history.push(world.snapshot())
             world.step()
         warmed = time.perf_counter()

@@ -13,8 +13,10 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
   channel;
 - ``drivable_violation_steps``: steps with an SDV corner off the drivable area;
 - planning: ``plan_cycles``, ``fallback_cycles``, ``cycles_with_trajectory``,
-  ``solve_time_s`` (each cycle's QP time; p50 / p99 over the run) and ``cycle_time_s``
-  (whole cycle: prediction, cost map, plan);
+  ``solve_time_s`` (each cycle's QP time, wall clock; p50 / p99 over the run),
+  ``solve_cpu_s`` (the same solves' CPU time: their cost, which SUMO and parallel episodes
+  on the same cores do not inflate) and ``cycle_time_s`` (whole cycle: prediction, cost
+  map, plan);
 - ``trace``: the SDV's executed states at 10 Hz (time, x, y, heading, speed, longitudinal
   acceleration, smallest TTC) and each cycle's status, for figures and checks.
 
@@ -66,6 +68,7 @@ EPISODE_KEYS: tuple[str, ...] = (
     "cycles_with_trajectory",
     "statuses",
     "solve_time_s",
+    "solve_cpu_s",
     "cycle_time_s",
     "sumo_collisions",
     "timings_s",
@@ -96,6 +99,8 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "trajectory_share",
     "solve_time_s_p50",
     "solve_time_s_p99",
+    "solve_cpu_s_p50",
+    "solve_cpu_s_p99",
     "cycle_time_s_p50",
     "cycle_time_s_p99",
     "episode_wall_s_mean",
@@ -141,6 +146,7 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "cycles_with_trajectory": sum(c.has_trajectory for c in cycles),
         "statuses": statuses,
         "solve_time_s": [round(s, 6) for s in solve],
+        "solve_cpu_s": [round(c.solve_cpu_s, 6) for c in cycles if c.solve_cpu_s is not None],
         "cycle_time_s": [round(c.cycle_time_s, 6) for c in cycles],
         "sumo_collisions": trace.sumo_collisions,
         "timings_s": dict(trace.timings_s),
@@ -176,6 +182,7 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         return _r(total(key) / km) if km > 0 else None
 
     solve = [s for e in episodes for s in e["solve_time_s"]]
+    cpu = [s for e in episodes for s in e.get("solve_cpu_s", ())]
     cycle = [s for e in episodes for s in e["cycle_time_s"]]
     cycles = total("plan_cycles")
     ttc = [float(e["min_ttc_s"]) for e in episodes]
@@ -212,6 +219,8 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "trajectory_share": _r(total("cycles_with_trajectory") / cycles, 6) if cycles else None,
         "solve_time_s_p50": _percentile(solve, 50),
         "solve_time_s_p99": _percentile(solve, 99),
+        "solve_cpu_s_p50": _percentile(cpu, 50),
+        "solve_cpu_s_p99": _percentile(cpu, 99),
         "cycle_time_s_p50": _percentile(cycle, 50),
         "cycle_time_s_p99": _percentile(cycle, 99),
         "episode_wall_s_mean": _r(

@@ -47,6 +47,15 @@ def heading_from_sumo_angle(angle_deg: npt.ArrayLike) -> FloatArray:
     return wrap_angle(np.deg2rad(90.0 - np.asarray(angle_deg, dtype=np.float64)))
 
 
+def base_type_id(type_id: str) -> str:
+    """The vehicle type a SUMO type id derives from.
+
+    Setting a vehicle's own parameters (``vehicle.setAccel``...) gives it a type of its own,
+    ``<type>@<vehicle>``; its size and class are the base type's.
+    """
+    return type_id.split("@", 1)[0]
+
+
 def sumo_angle_from_heading(heading_rad: float) -> float:
     """SUMO angle (degrees clockwise from north, in [0, 360)) of a heading."""
     return float((90.0 - np.rad2deg(heading_rad)) % 360.0)
@@ -226,12 +235,17 @@ class SumoWorld:
                 best = key
         return best[2] if best is not None else None
 
-    def set_sdv(self, sdv_id: str, controlled: bool) -> None:
+    def set_sdv(
+        self, sdv_id: str, controlled: bool, calm: tuple[float, float] | None = None
+    ) -> None:
         """Make ``sdv_id`` the SDV and subscribe to the vehicles around it.
 
         Args:
             sdv_id: the vehicle.
             controlled: whether lonplan drives it (SUMO then neither brakes nor steers it).
+            calm: (acceleration, deceleration) in m/s^2 that SUMO's driver keeps to while
+                it still drives the SDV, with no driver imperfection and a speed factor of
+                1; None: the vehicle's type unchanged.
         """
         veh = self.api.vehicle
         self.sdv_id = sdv_id
@@ -251,6 +265,14 @@ class SumoWorld:
             ],
         )
         veh.setColor(sdv_id, (230, 30, 30, 255))
+        if calm is not None:
+            # SUMO's assertive type would hand the SDV over speeding, dawdling or braking
+            # harder than the planner may: until then it drives as the planner's limits do.
+            accel_mps2, decel_mps2 = calm
+            veh.setImperfection(sdv_id, 0.0)
+            veh.setSpeedFactor(sdv_id, 1.0)
+            veh.setAccel(sdv_id, accel_mps2)
+            veh.setDecel(sdv_id, decel_mps2)
         if controlled:
             veh.setSpeedMode(sdv_id, 0)
             veh.setLaneChangeMode(sdv_id, 0)
@@ -265,7 +287,7 @@ class SumoWorld:
     def move_sdv(self, center_m: FloatArray, heading_rad: float, speed_mps: float) -> None:
         """Place the SDV's box center at ``center_m`` with ``heading_rad`` at the next step."""
         assert self.sdv_id is not None
-        vtype = self.types[self.api.vehicle.getTypeID(self.sdv_id)]
+        vtype = self.types[base_type_id(self.api.vehicle.getTypeID(self.sdv_id))]
         forward = np.array([np.cos(heading_rad), np.sin(heading_rad)])
         front = np.asarray(center_m, dtype=np.float64) + forward * (0.5 * vtype.length_m)
         veh = self.api.vehicle
@@ -280,6 +302,15 @@ class SumoWorld:
         )
         veh.setSpeed(self.sdv_id, max(0.0, float(speed_mps)))
 
+    def sdv_lane_left_m(self) -> float:
+        """Distance from the SDV's front bumper to the end of its lane; 0 on a junction lane."""
+        assert self.sdv_id is not None
+        veh = self.api.vehicle
+        lane = self.lane_map.lanes.get(veh.getLaneID(self.sdv_id))
+        if lane is None or lane.is_intersection:
+            return 0.0
+        return max(0.0, float(lane.length_m) - float(veh.getLanePosition(self.sdv_id)))
+
     def route_of(self, vehicle_id: str) -> tuple[str, ...]:
         """A vehicle's route edges (cached: routes of the traffic do not change)."""
         if vehicle_id not in self._route_cache:
@@ -293,7 +324,7 @@ class SumoWorld:
 
         Only lanes of its class are used: a car's chain never runs along a bike lane.
         """
-        vtype = self.types.get(self.api.vehicle.getTypeID(vehicle_id))
+        vtype = self.types.get(base_type_id(self.api.vehicle.getTypeID(vehicle_id)))
         routes = self._class_routes.get(vtype.vclass if vtype else "", self.routes)
         return routes.chain(self.route_of(vehicle_id), route_index, lane_id, max_length_m)
 
@@ -334,7 +365,7 @@ class SumoWorld:
         )
         speed = np.array([r[tc.VAR_SPEED] for r in rows], dtype=np.float64)
         lat = np.array([r[tc.VAR_SPEED_LAT] for r in rows], dtype=np.float64)
-        type_ids = tuple(str(r[tc.VAR_TYPE]) for r in rows)
+        type_ids = tuple(base_type_id(str(r[tc.VAR_TYPE])) for r in rows)
         length = np.array([self._size(t)[0] for t in type_ids])
         width = np.array([self._size(t)[1] for t in type_ids])
         forward = np.stack([np.cos(heading), np.sin(heading)], axis=1)

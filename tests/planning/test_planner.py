@@ -186,6 +186,22 @@ def test_path_qp_failure_falls_back_to_the_reference():
     assert np.abs(result.trajectory.l_m).max() < 1e-9
 
 
+def test_path_fallback_starts_where_and_as_the_ego_points():
+    planner = Planner()
+    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    ego = moving("ego", EGO_X, 0.4, EGO_V, heading=0.15)
+    sc = scene(road(), ego)
+    result = planner.plan(sc, route_lanes=("R",), cost_map=cost_map(sc))
+    assert result.status is PlanStatus.FALLBACK_REFERENCE and result.ok
+    path = result.path
+    assert path.l_m[0] == pytest.approx(0.4, abs=1e-6)
+    assert path.heading_rad[0] == pytest.approx(0.15, abs=1e-3)
+    # back on the reference, within the comfortable lateral acceleration
+    assert abs(path.l_m[-1]) < 1e-9
+    a_lat = np.abs(path.kappa) * EGO_V**2
+    assert a_lat.max() <= LIM.a_lat_comfort_mps2 + 0.05
+
+
 def test_path_fallback_that_would_hit_a_static_car_stops_before_it():
     planner = Planner()
     planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]

@@ -29,6 +29,17 @@ def test_sumo_reference_episode(sumo_trace):
     assert trace.timings_s["total"] > 0
 
 
+def test_sumo_hands_the_sdv_over_calm_and_outside_a_junction(sumo_trace, grid_inputs):
+    _, lane_map = grid_inputs
+    lane = lane_map.lanes[sumo_trace.snapshots[0].lane_ids[0]]
+    assert not lane.is_intersection
+    # SUMO drives the SDV within the planner's acceleration (2 m/s^2), without dawdling
+    accel = np.diff(sumo_trace.sdv_speed_mps) / 0.1
+    assert accel.max() <= 2.0 + 1e-6
+    with pytest.raises(ConfigError, match="handover_lane_left_s"):
+        SimConfig(handover_lane_left_s=0.0)
+
+
 def test_cached_inputs_are_reused(inputs_cache, sumo_trace, monkeypatch):
     from lonplan.datagen.networks import NetworkKind
     from lonplan.sim import sumo
@@ -76,6 +87,10 @@ def test_planner_episode_returns_a_trajectory_every_cycle(planner_trace, sumo_tr
     assert all(c.has_trajectory for c in trace.cycles), [c.reason for c in trace.cycles]
     assert not [c for c in trace.cycles if c.status == "error"]
     assert all(c.solve_time_s is not None and c.solve_time_s >= 0 for c in trace.cycles)
+    # the solves' CPU time is recorded beside their wall time, and cannot exceed it by much
+    cpu = np.array([c.solve_cpu_s for c in trace.cycles], dtype=float)
+    wall = np.array([c.solve_time_s for c in trace.cycles], dtype=float)
+    assert (cpu > 0).all() and (cpu <= wall + 2e-3).all()
     assert all(m is not None for m in trace.motions)
     # the SDV is where the plans put it: speeds are the plans' (finite, >= 0)
     assert np.isfinite(trace.sdv_speed_mps).all() and (trace.sdv_speed_mps >= 0).all()
