@@ -329,7 +329,7 @@ class Planner:
             cfg.limits.v_max_mps, np.sqrt(cfg.limits.a_lat_max_mps2 / kappa_abs)
         )
         v0 = max(ego.v_mps, 0.0)
-        a0 = float(np.clip(ego.a_mps2, cfg.limits.a_min_mps2, cfg.limits.a_max_mps2))
+        a0 = _start_acceleration(v0, ego.a_mps2, cfg.limits)
         s_free, _, _ = free_profile(
             v0, a0, path.arc_m, v_ref_along, len(times), cfg.speed.dt_s, cfg.limits
         )
@@ -645,6 +645,10 @@ class Planner:
         ).any():
             stage.note("hard s-bounds out of reach within the limits")
             return None
+        # Bounds out of reach by less than the tolerance (an actor bound at the stopped
+        # ego's bumper) are moved onto it: a QP that no profile satisfies by millimetres
+        # costs OSQP its whole iteration budget.
+        sb = sb.clamped(reach.s_min_m, reach.s_max_m)
 
         # The reference approaches the hard upper bounds and the soft ones of likely actors
         # (weights of p >= p_hard: hard yields' headway, relaxed hard bounds), not the
@@ -851,6 +855,19 @@ def _approach(
             out[k] = min(out[k], bound_v[k] + math.sqrt(2.0 * decel_mps2 * max(upper[k] - s, 0.0)))
         s += out[k] * dt_s
     return out
+
+
+def _start_acceleration(v0: float, a_measured: float, limits: VehicleLimits) -> float:
+    """The acceleration the speed profile starts from: the measured one, within the limits.
+
+    An ego braking hard at low speed cannot ease its braking within the jerk limit before
+    it stops (releasing a0 at jerk J costs a0^2 / (2 J) of speed): with v >= 0, every
+    profile from the measured a0 is infeasible. A car comes to rest there with a jolt;
+    the plan starts from the braking that a jerk-limited release ends at rest from
+    (with a 10 % margin for the 0.1 s steps).
+    """
+    a0 = float(np.clip(a_measured, limits.a_min_mps2, limits.a_max_mps2))
+    return max(a0, -0.9 * math.sqrt(2.0 * limits.jerk_max_mps3 * max(v0, 0.0)))
 
 
 @dataclass(frozen=True)

@@ -309,6 +309,19 @@ class SpeedBounds:
             lo[1:] = np.minimum(lo[1:], s_max_m[1:] - _REACH_MARGIN_M)
         return dataclasses.replace(self, soft_upper_m=up, soft_lower_m=lo)
 
+    def clamped(self, s_min_m: FloatArray, s_max_m: FloatArray) -> SpeedBounds:
+        """Hard bounds moved onto the reach where they lie just beyond it (from step 1).
+
+        ``s_min_m`` / ``s_max_m`` (T,): the hardest braking's and the strongest
+        acceleration's positions. The caller has checked that no bound lies beyond them by
+        more than its tolerance.
+        """
+        up = self.hard_upper_m.copy()
+        lo = self.hard_lower_m.copy()
+        up[1:] = np.maximum(up[1:], s_min_m[1:])
+        lo[1:] = np.minimum(lo[1:], s_max_m[1:])
+        return dataclasses.replace(self, hard_upper_m=up, hard_lower_m=lo)
+
     def within_reach(
         self, s_min_m: FloatArray, s_max_m: FloatArray, keep_upper_m: FloatArray
     ) -> SpeedBounds:

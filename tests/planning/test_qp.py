@@ -308,3 +308,31 @@ def test_path_solution_shifted_along_s_warm_starts_the_next_cycle():
     cold = PathQP(N_PATH, DS, SOLVER_TIGHT).solve(nxt)
     assert warm.status is cold.status is QPStatus.OPTIMAL
     assert agree(warm.objective, cold.objective)
+
+
+def test_hard_braking_near_rest_starts_from_a_releasable_deceleration():
+    from lonplan.planning.config import PLAN_DEFAULT
+    from lonplan.planning.planner import _start_acceleration
+
+    lim = PLAN_DEFAULT.limits
+    # 2.3 m/s braking at 4.4 m/s^2: easing off at 4 m/s^3 would cost 2.4 m/s, more than is
+    # left, so with v >= 0 no profile starts from the measured braking.
+    kw = dict(
+        v0_mps=2.3,
+        s_upper_m=np.full(N_SPEED, np.inf),
+        s_soft_lower_m=np.full(N_SPEED, -np.inf),
+        jerk_min_mps3=lim.jerk_min_mps3,
+        jerk_max_mps3=lim.jerk_max_mps3,
+        a_min_mps2=lim.a_min_mps2,
+    )
+    qp = SpeedQP(N_SPEED, DT, HEADWAY, SOLVER_TIGHT)
+    measured = qp.solve(random_speed(np.random.default_rng(1), a0_mps2=-4.4, **kw))
+    assert not measured.status.ok
+    a0 = _start_acceleration(2.3, -4.4, lim)
+    assert -4.4 < a0 < -3.5
+    data = random_speed(np.random.default_rng(1), a0_mps2=a0, **kw)
+    eased = qp.solve(data)
+    assert eased.status is QPStatus.OPTIMAL
+    assert_speed_feasible(data, eased.x)
+    # far from rest, the measured acceleration is kept
+    assert _start_acceleration(10.0, -4.4, lim) == -4.4
