@@ -416,8 +416,7 @@ def _run(
         for _ in range(round(config.handover_wait_s / STEP_S)):
             if not world.sdv_present():
                 raise SimulationError(f"episode {episode_id}: the SDV left before the handover")
-            speed = float(world.api.vehicle.getSpeed(sdv_id))
-            if world.sdv_lane_left_m() >= max(10.0, config.handover_lane_left_s * speed):
+            if world.sdv_clear_of_junctions(config.handover_lane_left_s):
                 break
             history.push(world.snapshot())
             world.step()
