@@ -405,9 +405,7 @@ def _run(
                 f"episode {episode_id}: no passenger car with {config.min_route_m} m of route "
                 f"left after {settle_s:.0f} s"
             )
-        world.set_sdv(
-            sdv_id, controlled=False, calm=(config.sdv_accel_mps2, config.sdv_decel_mps2)
-        )
+        world.set_sdv(sdv_id, controlled=False, calm=(config.sdv_accel_mps2, config.sdv_decel_mps2))
         world.step()
         history = HistoryBuffer(config.history_s)
         for _ in range(history.max_steps - 1):
