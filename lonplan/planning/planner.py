@@ -92,6 +92,7 @@ _JERK_TOL_MPS3 = 0.5
 _CONVERGED_M = 0.02
 _PREVIOUS_SPEED_TOL_MPS = 1.0
 _CAP_WINDOW_M = 2.0
+_FALLBACK_SWERVE_M = 1.0  # largest lateral excursion of the path fallback's heading term
 _REFERENCE_CACHE = 8
 
 
@@ -505,24 +506,33 @@ class Planner:
             lat = np.clip(x[:n], bounds.lower_m, bounds.upper_m)
             return _path_plan(ref, knots, lat, x[n : 2 * n], x[2 * n :], bounds), None
         # Fallback: the reference, the ego's offset and heading error fading out: a cosine
-        # blend of l0 plus a cubic x (1 - x)^2 of the slope dl0, so the path starts where
-        # and as the ego points. Over at least 2 s, and long enough that the peak
-        # curvature, at most |l0| (pi / blend)^2 / 2 + 4 |dl0| / blend, keeps the
-        # comfortable lateral acceleration at the ego's speed.
+        # blend of l0 plus a cubic x (1 - x)^2 of the slope, so the path starts where and,
+        # as far as a bounded swerve allows, as the ego points. Over at least 2 s, and long
+        # enough that the peak curvature, at most |l0| (pi / blend)^2 / 2 + 4 |slope| /
+        # blend, keeps the comfortable lateral acceleration at the ego's speed. The cubic
+        # peaks at 4 |slope| blend / 27: the slope is capped so that it stays within
+        # _FALLBACK_SWERVE_M (a large heading error is turned out of, not driven on).
         v = max(ego.v_mps, 0.0)
         ddl_max = cfg.limits.a_lat_comfort_mps2 / max(v, 1e-3) ** 2
-        quad, lin = abs(l0) * math.pi**2 / 2.0, 4.0 * abs(dl0)
-        if quad > 0.0:
-            inv = (math.sqrt(lin**2 + 4.0 * quad * ddl_max) - lin) / (2.0 * quad)
-        else:
-            inv = ddl_max / lin if lin > 0.0 else math.inf
-        blend = max(10.0, 2.0 * v, 1.0 / inv)
+        blend = max(
+            10.0, 2.0 * v, math.pi * v * math.sqrt(abs(l0) / (2.0 * cfg.limits.a_lat_comfort_mps2))
+        )
+        slope = 0.0
+        for _ in range(2):  # a capped slope needs no longer blend: the second pass holds
+            cap = 27.0 * _FALLBACK_SWERVE_M / (4.0 * blend)
+            slope = float(np.clip(dl0, -cap, cap))
+            quad, lin = abs(l0) * math.pi**2 / 2.0, 4.0 * abs(slope)
+            if quad > 0.0:
+                inv = (math.sqrt(lin**2 + 4.0 * quad * ddl_max) - lin) / (2.0 * quad)
+            else:
+                inv = ddl_max / lin if lin > 0.0 else math.inf
+            blend = max(blend, 1.0 / inv)
         x = np.clip((knots - knots[0]) / blend, 0.0, 1.0)
         inside = x < 1.0
-        lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x)) + dl0 * blend * x * (1.0 - x) ** 2
-        dl = -l0 * 0.5 * np.pi / blend * np.sin(np.pi * x) + dl0 * (1.0 - x) * (1.0 - 3.0 * x)
+        lat = l0 * 0.5 * (1.0 + np.cos(np.pi * x)) + slope * blend * x * (1.0 - x) ** 2
+        dl = -l0 * 0.5 * np.pi / blend * np.sin(np.pi * x) + slope * (1.0 - x) * (1.0 - 3.0 * x)
         ddl = (
-            -l0 * 0.5 * (np.pi / blend) ** 2 * np.cos(np.pi * x) + dl0 / blend * (6.0 * x - 4.0)
+            -l0 * 0.5 * (np.pi / blend) ** 2 * np.cos(np.pi * x) + slope / blend * (6.0 * x - 4.0)
         ) * inside
         bad = (lat < bounds.lower_m - _PATH_TOL_M) | (lat > bounds.upper_m + _PATH_TOL_M)
         bad[0] = False

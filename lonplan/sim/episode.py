@@ -11,9 +11,10 @@ Timeline of episode ``i`` (all at SUMO's 0.1 s step):
    (predictors see a full history at the first cycle). From its choice on, SUMO drives the
    SDV calmly, within the planner's limits (``sdv_accel_mps2``, ``sdv_decel_mps2``, no
    driver imperfection, speed factor 1). The handover waits, up to ``handover_wait_s``, until
-   the SDV is on a lane outside a junction with ``handover_lane_left_s`` of driving left on
-   it: handed over inside a sharp junction turn, or just before one at speed, the driver
-   would inherit a state that no comfortable plan continues.
+   the whole SDV is on a lane outside a junction with ``handover_lane_left_s`` of driving
+   left on it (:meth:`SumoWorld.sdv_clear_of_junctions`): handed over inside a sharp
+   junction turn, or just before one at speed, the driver would inherit a state that no
+   comfortable plan continues.
 4. ``duration_s`` seconds driven by the driver: every ``plan_period_s`` (0.2 s, 5 Hz) the
    scene is built from the buffer and the SDV's route lanes from its SUMO route, the driver
    plans, and at every 0.1 s step the SDV is moved to the plan's pose 0.1 s later
@@ -98,8 +99,8 @@ class SimConfig:
         min_route_m: the SDV needs this much route left when chosen.
         sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
             (the planner's ``a_max`` and a comfortable deceleration).
-        handover_lane_left_s: the handover needs this many seconds (at the SDV's speed, and
-            10 m at least) of its lane left ahead of it, outside junctions.
+        handover_lane_left_s: the handover needs the whole SDV outside junctions and this
+            many seconds (at its speed, and 10 m at least) of its lane left ahead of it.
         handover_wait_s: the longest wait for such a place after the history; then the
             SDV is handed over wherever it is.
         route_lookahead_m: length of the route lanes handed to the planner.

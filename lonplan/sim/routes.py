@@ -174,10 +174,7 @@ class RouteLanes:
                 break
             on_route = [p for p in preds if edge_of(p) in wanted]
             internal = [p for p in preds if self.lane_map.lanes[p].is_intersection]
-            feeding = [
-                p for p in internal
-                if any(edge_of(q) in wanted for q in self.lane_map.lanes[p].predecessors)
-            ]  # fmt: skip
+            feeding = [p for p in internal if self._fed_from(p, wanted)]
             pick = (on_route or feeding or internal or list(preds))[0]
             if pick in out or pick == first:
                 break
@@ -185,6 +182,21 @@ class RouteLanes:
             total += self.lane_map.lanes[pick].length_m
             current = pick
         return tuple(reversed(out))
+
+    def _fed_from(self, internal_lane: str, edges: set[str], depth: int = 4) -> bool:
+        """Whether a junction's internal lane is reached from a lane of ``edges``.
+
+        Back through the junction's other internal lanes: a turn that SUMO splits at an
+        internal junction is two internal lanes in a row.
+        """
+        for q in self.lane_map.lanes[internal_lane].predecessors:
+            if edge_of(q) in edges:
+                return True
+            lane = self.lane_map.lanes.get(q)
+            if depth > 1 and lane is not None and lane.is_intersection:
+                if self._fed_from(q, edges, depth - 1):
+                    return True
+        return False
 
     def _forward(
         self, route_edges: Sequence[str], route_index: int, lane_id: str, max_length_m: float

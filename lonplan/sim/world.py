@@ -303,18 +303,23 @@ class SumoWorld:
         veh.setSpeed(self.sdv_id, max(0.0, float(speed_mps)))
 
     def sdv_clear_of_junctions(self, lane_left_s: float, min_m: float = 10.0) -> bool:
-        """Whether the SDV is on a lane outside a junction with time left on it.
+        """Whether the whole SDV is on a lane outside a junction, with time left on it.
 
-        True when the lane ahead of its front bumper is at least ``lane_left_s`` seconds
-        (at its current speed) and ``min_m`` metres long.
+        True when its front bumper is at least a vehicle length into the lane (its body is
+        out of the junction behind) and the lane ahead of it is at least ``lane_left_s``
+        seconds (at its current speed) and ``min_m`` metres long.
         """
         assert self.sdv_id is not None
         veh = self.api.vehicle
         lane = self.lane_map.lanes.get(veh.getLaneID(self.sdv_id))
         if lane is None or lane.is_intersection:
             return False
-        left = float(lane.length_m) - float(veh.getLanePosition(self.sdv_id))
-        return left >= max(min_m, lane_left_s * float(veh.getSpeed(self.sdv_id)))
+        length = self.types[base_type_id(veh.getTypeID(self.sdv_id))].length_m
+        position = float(veh.getLanePosition(self.sdv_id))
+        left = float(lane.length_m) - position
+        return position >= length and left >= max(
+            min_m, lane_left_s * float(veh.getSpeed(self.sdv_id))
+        )
 
     def route_of(self, vehicle_id: str) -> tuple[str, ...]:
         """A vehicle's route edges (cached: routes of the traffic do not change)."""

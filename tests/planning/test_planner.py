@@ -189,17 +189,29 @@ def test_path_qp_failure_falls_back_to_the_reference():
 def test_path_fallback_starts_where_and_as_the_ego_points():
     planner = Planner()
     planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
-    ego = moving("ego", EGO_X, 0.4, EGO_V, heading=0.15)
+    ego = moving("ego", EGO_X, 0.4, EGO_V, heading=0.1)
     sc = scene(road(), ego)
     result = planner.plan(sc, route_lanes=("R",), cost_map=cost_map(sc))
     assert result.status is PlanStatus.FALLBACK_REFERENCE and result.ok
     path = result.path
     assert path.l_m[0] == pytest.approx(0.4, abs=1e-6)
-    assert path.heading_rad[0] == pytest.approx(0.15, abs=1e-3)
+    assert path.heading_rad[0] == pytest.approx(0.1, abs=1e-3)
     # back on the reference, within the comfortable lateral acceleration
     assert abs(path.l_m[-1]) < 1e-9
     a_lat = np.abs(path.kappa) * EGO_V**2
     assert a_lat.max() <= LIM.a_lat_comfort_mps2 + 0.05
+
+
+def test_path_fallback_turns_out_of_a_large_heading_error_within_a_bounded_swerve():
+    planner = Planner()
+    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    ego = moving("ego", EGO_X, 0.4, EGO_V, heading=0.8)
+    sc = scene(road(), ego)
+    path = planner.plan(sc, route_lanes=("R",), cost_map=cost_map(sc)).path
+    # it does not drive on along the error (0.8 rad would leave the road within 10 m)
+    assert path.l_m.max() <= 0.4 + 1.0 + 1e-6
+    assert 0.0 < path.heading_rad[0] < 0.8
+    assert (np.abs(path.kappa) * EGO_V**2).max() <= LIM.a_lat_comfort_mps2 + 0.05
 
 
 def test_path_fallback_that_would_hit_a_static_car_stops_before_it():

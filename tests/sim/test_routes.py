@@ -98,3 +98,31 @@ def test_a_car_chain_never_runs_along_a_bike_lane():
     assert car.lane_ids == ("E0_2", ":J_2_0", "E1_1")
     cyclist = RouteLanes(lane_map, frozenset({LaneKind.BIKE})).chain(["E0", "E1"], 0, "E0_0")
     assert cyclist.lane_ids == ("E0_0", ":J_0_0", "E1_0")
+
+
+def test_the_chain_behind_follows_the_route_through_a_split_turn():
+    # Two approaches A and B meet before C. A's turn is one internal lane, B's turn two in
+    # a row (SUMO splits a turn at an internal junction). A car on C at its start that came
+    # from B: the chain behind it runs back through B's two internal lanes, not A's.
+    from lonplan.map import LaneMap
+    from tests.synthetic import lane_from_centerline, straight
+
+    def lane(lid, y, x0, x1, succ, pred, internal=False):
+        return lane_from_centerline(
+            lid, straight(x0, x1, y), width_m=3.0, successors=succ, predecessors=pred,
+            is_intersection=internal,
+        )  # fmt: skip
+
+    lane_map = LaneMap(
+        [
+            lane("A_0", 0.0, 0.0, 50.0, (":J_0_0",), ()),
+            lane(":J_0_0", 0.0, 50.0, 60.0, ("C_0",), ("A_0",), internal=True),
+            lane("B_0", 0.0, 0.0, 50.0, (":J_1_0",), ()),
+            lane(":J_1_0", 0.0, 50.0, 55.0, (":J_2_0",), ("B_0",), internal=True),
+            lane(":J_2_0", 0.0, 55.0, 60.0, ("C_0",), (":J_1_0",), internal=True),
+            lane("C_0", 0.0, 60.0, 120.0, (), (":J_0_0", ":J_2_0")),
+        ],
+        map_id="split",
+    )
+    chain = RouteLanes(lane_map).chain(["B", "C"], 1, "C_0", back_m=15.0)
+    assert chain.lane_ids == ("B_0", ":J_1_0", ":J_2_0", "C_0")
