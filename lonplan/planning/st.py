@@ -316,10 +316,17 @@ class SpeedBounds:
         acceleration's positions. The caller has checked that no bound lies beyond them by
         more than its tolerance.
         """
+        return self._hard_moved(s_min_m, s_max_m)
+
+    def _hard_moved(self, upper_floor_m: FloatArray, lower_ceiling_m: FloatArray) -> SpeedBounds:
+        """Hard bounds moved from step 1 (floor and ceiling (T,) each).
+
+        Upper bounds rise to ``upper_floor_m``, lower ones fall to ``lower_ceiling_m``.
+        """
         up = self.hard_upper_m.copy()
         lo = self.hard_lower_m.copy()
-        up[1:] = np.maximum(up[1:], s_min_m[1:])
-        lo[1:] = np.minimum(lo[1:], s_max_m[1:])
+        up[1:] = np.maximum(up[1:], upper_floor_m[1:])
+        lo[1:] = np.minimum(lo[1:], lower_ceiling_m[1:])
         return dataclasses.replace(self, hard_upper_m=up, hard_lower_m=lo)
 
     def within_reach(
@@ -333,11 +340,9 @@ class SpeedBounds:
         metre leaves the QP room (its discretization brakes a little differently from
         :func:`lonplan.planning.planner` 's reach profile).
         """
-        up = self.hard_upper_m.copy()
-        lo = self.hard_lower_m.copy()
-        up[1:] = np.maximum(up[1:], np.minimum(s_min_m[1:] + _RELAX_MARGIN_M, keep_upper_m[1:]))
-        lo[1:] = np.minimum(lo[1:], s_max_m[1:] - _RELAX_MARGIN_M)
-        return dataclasses.replace(self, hard_upper_m=up, hard_lower_m=lo)
+        return self._hard_moved(
+            np.minimum(s_min_m + _RELAX_MARGIN_M, keep_upper_m), s_max_m - _RELAX_MARGIN_M
+        )
 
     def relaxed(
         self,

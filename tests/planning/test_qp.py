@@ -336,3 +336,27 @@ def test_hard_braking_near_rest_starts_from_a_releasable_deceleration():
     assert_speed_feasible(data, eased.x)
     # far from rest, the measured acceleration is kept
     assert _start_acceleration(10.0, -4.4, lim) == -4.4
+
+
+def test_hard_bounds_just_out_of_reach_are_moved_onto_it():
+    from lonplan.planning.st import SpeedBounds
+
+    n = 4
+    inf = np.full(n, np.inf)
+    sb = SpeedBounds(
+        hard_lower_m=np.array([-np.inf, 0.5, 2.0, 9.0]),
+        hard_upper_m=np.array([np.inf, -0.01, 3.0, 10.0]),
+        soft_lower_m=-inf,
+        soft_upper_m=inf,
+        w2_lower=np.ones(n),
+        w2_upper=np.ones(n),
+        w1_lower=np.zeros(n),
+        w1_upper=np.zeros(n),
+        decisions={},
+    )
+    s_min, s_max = np.zeros(n), np.array([0.0, 0.45, 5.0, 12.0])
+    moved = sb.clamped(s_min, s_max)
+    # the stopped ego's bumper bound (1 cm behind it) rises to 0; the lower bound 5 cm
+    # ahead of the strongest acceleration falls onto it; bounds within reach stay
+    np.testing.assert_allclose(moved.hard_upper_m, [np.inf, 0.0, 3.0, 10.0])
+    np.testing.assert_allclose(moved.hard_lower_m, [-np.inf, 0.45, 2.0, 9.0])
