@@ -50,8 +50,10 @@ class _Recorder:
         self.qp = qp
         self.calls: list[tuple[Any, QPResult]] = []
 
-    def solve(self, data: Any, warm: QPResult | None = None) -> QPResult:
-        result = self.qp.solve(data, warm)
+    def solve(
+        self, data: Any, warm: QPResult | None = None, max_iter: int | None = None
+    ) -> QPResult:
+        result = self.qp.solve(data, warm, max_iter)
         self.calls.append((data, result))
         return result
 

@@ -183,7 +183,8 @@ class PathQPConfig:
     around the previous iterate (with the proximal term ``w_prox (l - l_prev)^2``).
 
     Attributes:
-        ds_m: knot spacing along the reference (0.5 m).
+        ds_m: knot spacing along the reference (1 m: 161 knots, half the cost per ADMM
+            iteration of 0.5 m).
         length_m: path length ahead of the ego (fixed, so that the QP keeps its sparsity).
         w_l / w_dl / w_ddl / w_dddl: weights of offset, slope, curvature, curvature rate.
         w_ref: pull towards ``l_ref`` (the middle of the free corridor where an obstacle
@@ -196,7 +197,7 @@ class PathQPConfig:
         static_speed_mps: actors slower than this are static: hard lateral bounds.
     """
 
-    ds_m: float = 0.5
+    ds_m: float = 1.0
     length_m: float = 160.0
     w_l: float = 1.0
     w_dl: float = 50.0
@@ -343,13 +344,21 @@ class PlanConfig:
         path: the lateral QP.
         speed: the longitudinal QP.
         limits: the ego's limits.
-        path_solver: OSQP settings of the path QP (polishing off: on 321 knots it cost 4 ms
+        path_solver: OSQP settings of the path QP (polishing off: on 321 knots of 0.5 m it cost 4 ms
             against 1 ms of ADMM, and the planner clips to the bounds within 1 cm anyway).
         speed_solver: OSQP settings of the speed QP (polishing on: 0.2 ms, and it makes
             the active stop and follow bounds exact).
         previous_plan_max_age_s: a previous plan older than this is not reused.
         stop_at_route_end: put a stop fence where the route's lanes end (else the
             reference is extended straight past them).
+        path_iterations_per_cycle: ADMM iterations that one cycle's path QPs may use
+            together: each solve is capped at what is left, and the relinearizations stop
+            when it is spent (the last accepted solution stays).
+        qp_iterations_per_cycle: ADMM iterations of all of a cycle's QPs: the speed QPs
+            (each at most ``speed_solver.max_iter``) get what the path QPs left, and the
+            fallback chain goes on to the previous plan when it is spent. Both QPs have
+            about 500 variables and cost about the same per iteration (27 us here), so
+            the budget bounds the cycle's QP time (700: about 20 ms).
     """
 
     name: str = "default"
@@ -360,9 +369,17 @@ class PlanConfig:
     speed_solver: SolverConfig = field(default_factory=lambda: SOLVER_SPEED)
     previous_plan_max_age_s: float = 1.0
     stop_at_route_end: bool = False
+    path_iterations_per_cycle: int = 250
+    qp_iterations_per_cycle: int = 700
 
     def __post_init__(self) -> None:
         _non_negative("PlanConfig", previous_plan_max_age_s=self.previous_plan_max_age_s)
+        _require(
+            0 < self.path_iterations_per_cycle < self.qp_iterations_per_cycle,
+            "PlanConfig: need 0 < path_iterations_per_cycle "
+            f"({self.path_iterations_per_cycle}) < qp_iterations_per_cycle "
+            f"({self.qp_iterations_per_cycle})",
+        )
         _require(
             self.speed.v_cruise_mps <= self.limits.v_max_mps,
             f"PlanConfig: speed.v_cruise_mps ({self.speed.v_cruise_mps}) exceeds "

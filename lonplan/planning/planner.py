@@ -39,6 +39,9 @@ A cycle (:meth:`Planner.plan`):
    and respects the hard bounds (FALLBACK_PREVIOUS) -> a jerk-limited comfortable stop
    (FALLBACK_STOP; :func:`comfortable_stop`) along the path, ending before the tightest
    hard upper bound where the emergency deceleration allows.
+   The QPs of a cycle share an ADMM iteration budget (``path_iterations_per_cycle`` of
+   the path QPs, ``qp_iterations_per_cycle`` in all): a solve stops at what is left, and
+   a spent budget moves the chain on, as a deadline would, but reproducibly.
 5. The output is checked (finite, limits, hard bounds); whatever it does not respect is
    listed in ``PlanResult.violations`` (never silently).
 
@@ -87,9 +90,15 @@ MAX_ROUTE_OFFSET_M = 10.0
 _PATH_TOL_M = 1e-2
 _S_TOL_M = 5e-2
 _V_TOL_MPS = 5e-2
+# An ADMM iterate's standstill creeps backwards by a few cm/s: it is clipped to rest (a
+# stopping QP at the iteration cap rejected for -0.06 m/s cost two more capped solves).
+_STANDSTILL_TOL_MPS = 0.1
+_AT_REST_MPS = 0.1
+_HOLD_GAP_M = 0.3
 _A_TOL_MPS2 = 5e-2
 _JERK_TOL_MPS3 = 0.5
 _CONVERGED_M = 0.02
+_MIN_SOLVE_ITERATIONS = 25  # OSQP checks termination every 25 iterations
 _PREVIOUS_SPEED_TOL_MPS = 1.0
 _CAP_WINDOW_M = 2.0
 _FALLBACK_SWERVE_M = 1.0  # largest lateral excursion of the path fallback's heading term
@@ -372,6 +381,8 @@ class Planner:
                 (sb.within_reach(reach.s_min_m, reach.s_max_m, keep), "moved within reach"),
                 (sb.relaxed(cfg.speed, keep, reach.s_min_m, reach.s_max_m), "softened"),
             ):
+                if self._qp_budget(stage) < _MIN_SOLVE_ITERATIONS:
+                    break
                 profile = self._solve_speed(relaxed, v0, a0, s_free, caps, reach, stage)
                 if profile is not None:
                     stage.worse(
@@ -476,7 +487,15 @@ class Planner:
                 w_ref=pc.w_ref,
                 ddl0_1pm=ddl0,
             )
-            res = self.path_qp.solve(data, qp_warm if i == 1 else None)
+            # A cold start (no previous solution to start from: the first cycle on a
+            # route) gets the solver's own cap; the speed QPs' budget does not pay for it.
+            cold = i == 1 and qp_warm is None
+            budget = cfg.path_iterations_per_cycle - stage.path_iters
+            if budget < _MIN_SOLVE_ITERATIONS and not cold:
+                stage.note("path QP iteration budget of the cycle spent")
+                break
+            max_iter = cfg.path_solver.max_iter if cold else budget
+            res = self.path_qp.solve(data, qp_warm if i == 1 else None, max_iter=max_iter)
             stage.add(res, path=True)
             status = res.status.value
             if not (res.status.ok or res.status is QPStatus.MAX_ITER):
@@ -650,6 +669,20 @@ class Planner:
         """
         cfg = self.config
         n = len(s_guess)
+        if v0 <= _AT_REST_MPS:
+            # An ego at rest can always hold: upper bounds behind it (it came to rest past
+            # a fence or inside an actor's gap) are moved onto it, and the QP plans the
+            # hold, or the start once they clear, instead of a stop fallback every cycle.
+            sb = sb.clamped(reach.s_min_m, np.full(n, np.inf))
+            # Pinned (less than _HOLD_GAP_M of room within the next second): the hold
+            # itself. Its QP has a single feasible point, ADMM's worst case (600 capped
+            # iterations a cycle, for as long as the ego waits).
+            ahead = slice(1, 1 + round(1.0 / cfg.speed.dt_s))
+            if (sb.hard_upper_m[ahead] - reach.s_min_m[ahead] < _HOLD_GAP_M).any():
+                hold = (reach.s_min_m.copy(), np.zeros(n), np.zeros(n))
+                v_cap_hold = caps(s_guess, s_guess)[1]
+                if not _speed_problems(*hold, sb, v_cap_hold, cfg):
+                    return hold
         if (sb.hard_upper_m[1:] < reach.s_min_m[1:] - _S_TOL_M).any() or (
             sb.hard_lower_m[1:] > reach.s_max_m[1:] + _S_TOL_M
         ).any():
@@ -675,8 +708,13 @@ class Planner:
 
         v_ref, v_cap = reference(s_guess, s_guess)
         for attempt in range(2):
+            budget = self._qp_budget(stage)
+            if budget < _MIN_SOLVE_ITERATIONS:
+                stage.note("QP iteration budget of the cycle spent")
+                return None
             data = self._speed_data(sb, v0, a0, v_ref, v_cap)
-            res = self.speed_qp.solve(data)
+            max_iter = min(cfg.speed_solver.max_iter, budget)
+            res = self.speed_qp.solve(data, max_iter=max_iter)
             stage.add(res, path=False)
             if not (res.status.ok or res.status is QPStatus.MAX_ITER):
                 stage.note(f"speed QP {res.status.value} after {res.iterations} iterations")
@@ -702,7 +740,13 @@ class Planner:
                 f"speed QP stopped at its iteration cap ({res.iterations}); the iterate passed "
                 "the checks",
             )
-        return s, np.maximum(v, 0.0), a
+        return s, np.maximum(v, 0.0), a  # _compose keeps s monotone
+
+    def _qp_budget(self, stage: _Stage) -> int:
+        """ADMM iterations left to the cycle's QPs."""
+        cfg = self.config
+        path = min(stage.path_iters, cfg.path_iterations_per_cycle)
+        return cfg.qp_iterations_per_cycle - path - stage.speed_iters
 
     def _previous_profile(
         self,
@@ -940,7 +984,7 @@ def _speed_problems(
             f"inconsistent kinematics (residuals {np.abs(ds).max():.3f} m, "
             f"{np.abs(dv).max():.3f} m/s)"
         )
-    if (v < -_V_TOL_MPS).any():
+    if (v < -_STANDSTILL_TOL_MPS).any():
         out.append(f"negative speed {v.min():.2f} m/s")
     if (v[1:] > v_cap[1:] + _V_TOL_MPS).any():
         out.append(f"speed above its cap by {(v - v_cap)[1:].max():.2f} m/s")

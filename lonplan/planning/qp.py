@@ -168,6 +168,7 @@ class _Workspace:
         self.solver_config = solver
         self._osqp: osqp.OSQP | None = None
         self._a_values: FloatArray | None = None
+        self._max_iter = solver.max_iter
 
     def solve(
         self,
@@ -177,6 +178,7 @@ class _Workspace:
         lower: FloatArray,
         upper: FloatArray,
         warm: tuple[FloatArray, FloatArray] | None,
+        max_iter: int | None = None,
     ) -> tuple[QPStatus, FloatArray, FloatArray, int, tuple[float, float], str]:
         start, cpu_start = time.perf_counter(), time.thread_time()
         n, m = self.p_pattern.shape[0], self.a_pattern.shape[0]
@@ -209,6 +211,10 @@ class _Workspace:
                     f"warm start must be ({n},) and ({m},), got {wx.shape}, {wy.shape}"
                 )
             self._osqp.warm_start(x=wx, y=wy)
+        cap = self.solver_config.max_iter if max_iter is None else max(1, int(max_iter))
+        if cap != self._max_iter:
+            self._osqp.update_settings(max_iter=cap)
+            self._max_iter = cap
         res = self._osqp.solve(raise_error=False)
         elapsed = (time.perf_counter() - start, time.thread_time() - cpu_start)
         status = _STATUS.get(res.info.status_val, QPStatus.FAILED)
@@ -451,15 +457,19 @@ class PathQP:
             "shifted",
         )
 
-    def solve(self, data: PathQPData, warm: QPResult | None = None) -> QPResult:
+    def solve(
+        self, data: PathQPData, warm: QPResult | None = None, max_iter: int | None = None
+    ) -> QPResult:
         """Solve an instance.
 
         It starts from ``warm`` (a solution's primal and dual variables) when given, else
-        from the workspace's previous solution.
+        from the workspace's previous solution. ``max_iter`` caps this solve's iterations
+        (None: the solver settings' cap), as a planner's per-cycle budget does.
         """
         p_values, q, lower, upper = self.matrices(data)
+        start = None if warm is None else (warm.x, warm.y)
         status, x, y, iters, elapsed, raw = self._workspace.solve(
-            p_values, q, self._a_values, lower, upper, None if warm is None else (warm.x, warm.y)
+            p_values, q, self._a_values, lower, upper, start, max_iter
         )
         objective = data.objective(x) if status.ok else float("nan")
         self.last = QPResult(status, x, y, objective, iters, elapsed[0], raw, elapsed[1])
@@ -755,15 +765,19 @@ class SpeedQP:
         )
         return p_values, q, lower, upper
 
-    def solve(self, data: SpeedQPData, warm: QPResult | None = None) -> QPResult:
+    def solve(
+        self, data: SpeedQPData, warm: QPResult | None = None, max_iter: int | None = None
+    ) -> QPResult:
         """Solve an instance.
 
         It starts from ``warm`` (a solution's primal and dual variables) when given, else
-        from the workspace's previous solution.
+        from the workspace's previous solution. ``max_iter`` caps this solve's iterations
+        (None: the solver settings' cap), as a planner's per-cycle budget does.
         """
         p_values, q, lower, upper = self.matrices(data)
+        start = None if warm is None else (warm.x, warm.y)
         status, x, y, iters, elapsed, raw = self._workspace.solve(
-            p_values, q, self._a_values, lower, upper, None if warm is None else (warm.x, warm.y)
+            p_values, q, self._a_values, lower, upper, start, max_iter
         )
         objective = data.objective(x) if status.ok else float("nan")
         self.last = QPResult(status, x, y, objective, iters, elapsed[0], raw, elapsed[1])

@@ -153,6 +153,8 @@ class SumoWorld:
         self.radius_m = float(radius_m)
         self.sdv_id: str | None = None
         self.last_snapshot: Snapshot | None = None
+        # The speed lonplan gave the SDV at its last move (None while SUMO drives it).
+        self._commanded_speed_mps: float | None = None
         self._route_cache: dict[str, tuple[str, ...]] = {}
         try:
             api.start(list(command))
@@ -249,6 +251,7 @@ class SumoWorld:
         """
         veh = self.api.vehicle
         self.sdv_id = sdv_id
+        self._commanded_speed_mps = None
         tc = self.api.constants
         veh.subscribeContext(
             sdv_id,
@@ -300,7 +303,8 @@ class SumoWorld:
             sumo_angle_from_heading(heading_rad),
             1,
         )
-        veh.setSpeed(self.sdv_id, max(0.0, float(speed_mps)))
+        self._commanded_speed_mps = max(0.0, float(speed_mps))
+        veh.setSpeed(self.sdv_id, self._commanded_speed_mps)
 
     def sdv_clear_of_junctions(self, lane_left_s: float, min_m: float = 10.0) -> bool:
         """Whether the whole SDV is on a lane outside a junction, with time left on it.
@@ -374,6 +378,12 @@ class SumoWorld:
             np.array([r[tc.VAR_ANGLE] for r in rows], dtype=np.float64)
         )
         speed = np.array([r[tc.VAR_SPEED] for r in rows], dtype=np.float64)
+        if self._commanded_speed_mps is not None:
+            # The SDV is where lonplan put it, at the speed lonplan gave it: SUMO reports 0
+            # for a step where a moveToXY-driven vehicle enters some junctions ("emergency
+            # stop for unknown reasons", SUMO issue 4245), and the planner starting from
+            # rest at 7 m/s stopped the SDV dead (spider episodes 15 and 47).
+            speed[0] = self._commanded_speed_mps
         lat = np.array([r[tc.VAR_SPEED_LAT] for r in rows], dtype=np.float64)
         type_ids = tuple(base_type_id(str(r[tc.VAR_TYPE])) for r in rows)
         length = np.array([self._size(t)[0] for t in type_ids])

@@ -110,6 +110,22 @@ def test_stopped_car_leaving_no_room_is_a_stop_fence():
     assert_sane(result)
 
 
+def test_an_ego_at_rest_past_its_stop_fence_holds():
+    # At rest 0.5 m inside the 3 m stop gap of a parked car: the fence lies behind the
+    # bumper, out of any reach. The plan is the hold, not a stop fallback every cycle.
+    ego = moving("ego", EGO_X, 0.0, 0.0)
+    parked = moving("parked", EGO_X + 4.5 + PLAN_DEFAULT.speed.stop_gap_m - 0.5, -1.3, 0.0)
+    sc = scene(single_lane(), ego, [parked])
+    result = Planner().plan(sc, route_lanes=("R",), cost_map=cost_map(sc))
+    assert result.status is PlanStatus.OPTIMAL, result.fallback_reason
+    assert result.decisions["parked"] is Decision.STOP
+    assert result.iterations[1] == 0  # no speed QP: its single feasible point is the hold
+    # where the ego already is stays reported: inside the gap, past the fence
+    assert not result.ok and "hard upper s-bound by 0.50 m" in result.violations[0]
+    np.testing.assert_allclose(result.trajectory.v_mps, 0.0, atol=1e-9)
+    assert np.ptp(result.trajectory.s_m) < 1e-6
+
+
 def test_queued_car_straddling_the_lane_is_followed_not_passed():
     queued = moving("queued", 80.0, 0.1, 0.0)  # on the lane's centre, the neighbour free
     _, _, result = run([queued])
@@ -180,7 +196,7 @@ def _failed(n: int) -> QPResult:
 
 def test_path_qp_failure_falls_back_to_the_reference():
     planner = Planner()
-    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    planner.path_qp.solve = lambda data, warm=None, max_iter=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
     _, _, result = run(planner=planner)
     assert result.status is PlanStatus.FALLBACK_REFERENCE and result.ok
     assert np.abs(result.trajectory.l_m).max() < 1e-9
@@ -188,7 +204,7 @@ def test_path_qp_failure_falls_back_to_the_reference():
 
 def test_path_fallback_starts_where_and_as_the_ego_points():
     planner = Planner()
-    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    planner.path_qp.solve = lambda data, warm=None, max_iter=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
     ego = moving("ego", EGO_X, 0.4, EGO_V, heading=0.1)
     sc = scene(road(), ego)
     result = planner.plan(sc, route_lanes=("R",), cost_map=cost_map(sc))
@@ -204,7 +220,7 @@ def test_path_fallback_starts_where_and_as_the_ego_points():
 
 def test_path_fallback_turns_out_of_a_large_heading_error_within_a_bounded_swerve():
     planner = Planner()
-    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    planner.path_qp.solve = lambda data, warm=None, max_iter=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
     ego = moving("ego", EGO_X, 0.4, EGO_V, heading=0.8)
     sc = scene(road(), ego)
     path = planner.plan(sc, route_lanes=("R",), cost_map=cost_map(sc)).path
@@ -216,7 +232,7 @@ def test_path_fallback_turns_out_of_a_large_heading_error_within_a_bounded_swerv
 
 def test_path_fallback_that_would_hit_a_static_car_stops_before_it():
     planner = Planner()
-    planner.path_qp.solve = lambda data, warm=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
+    planner.path_qp.solve = lambda data, warm=None, max_iter=None: _failed(3 * data.num_knots)  # type: ignore[method-assign]
     parked = moving("parked", 70.0, -1.3, 0.0)
     _, _, result = run([parked], planner=planner)
     assert result.status is PlanStatus.FALLBACK_REFERENCE
@@ -231,7 +247,7 @@ def test_speed_qp_failure_reuses_the_previous_plan_then_stops():
     planner = Planner()
     first = planner.plan(sc, t_index=STEPS - 2, route_lanes=("R",), cost_map=cm)
     assert first.status is PlanStatus.OPTIMAL
-    planner.speed_qp.solve = lambda data, warm=None: _failed(5 * data.num_steps)  # type: ignore[method-assign]
+    planner.speed_qp.solve = lambda data, warm=None, max_iter=None: _failed(5 * data.num_steps)  # type: ignore[method-assign]
     second = planner.plan(sc, t_index=STEPS - 1, route_lanes=("R",), cost_map=cm)
     assert second.status is PlanStatus.FALLBACK_PREVIOUS and second.ok
     # The previous profile 0.1 s on (its first sample is the ego's measured speed).
@@ -350,6 +366,42 @@ def test_iterates_at_the_iteration_cap_are_checked_before_use():
         assert_sane(result, tol=1e-6 if result.status is PlanStatus.FALLBACK_STOP else 0.06)
         if result.status is PlanStatus.OPTIMAL_INACCURATE:
             assert result.ok and "iteration cap" in (result.fallback_reason or "")
+
+
+def test_a_cycle_keeps_to_its_qp_iteration_budget():
+    lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
+    config = PlanConfig(path_iterations_per_cycle=50, qp_iterations_per_cycle=150)
+    planner = Planner(config)
+    run([lead], planner=planner)  # a cold start may use the path solver's own cap
+    _, _, warm = run([lead], planner=planner)
+    path_iters, speed_iters = warm.iterations
+    assert path_iters <= 50 and path_iters + speed_iters <= 150
+    assert warm.ok and warm.trajectory.num_steps > 0
+
+
+def test_a_spent_qp_budget_moves_the_chain_on_to_the_previous_plan():
+    lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
+    planner = Planner()
+    run([lead], planner=planner, t_index=STEPS - 2)
+    planner.config = PlanConfig(path_iterations_per_cycle=25, qp_iterations_per_cycle=26)
+    _, _, result = run([lead], planner=planner, t_index=STEPS - 1)
+    assert result.status is PlanStatus.FALLBACK_PREVIOUS and result.ok
+    assert "budget of the cycle spent" in (result.fallback_reason or "")
+    assert result.iterations[1] == 0  # no speed QP was solved
+    assert_sane(result)
+
+
+def test_a_standstill_that_creeps_back_by_centimetres_is_held_at_rest():
+    from lonplan.planning.planner import _speed_problems
+    from lonplan.planning.st import SpeedBounds
+
+    n = PLAN_DEFAULT.speed.num_steps
+    s, a, inf = np.full(n, 3.0), np.zeros(n), np.full(n, np.inf)
+    bounds = SpeedBounds(-inf, inf, -inf, inf, *[np.zeros(n)] * 4, decisions={})
+    v_cap = np.full(n, 10.0)
+    assert _speed_problems(s, np.full(n, -0.06), a, bounds, v_cap, PLAN_DEFAULT) == []
+    problems = _speed_problems(s, np.full(n, -0.3), a, bounds, v_cap, PLAN_DEFAULT)
+    assert any("negative speed" in p for p in problems)
 
 
 def test_an_ego_outside_its_corridor_at_speed_steers_back_with_the_qp():

@@ -69,6 +69,20 @@ def test_controlled_episode_moves_the_sdv_where_asked(constant_speed_trace, sumo
     assert trace.on_drivable.all()
 
 
+def test_the_sdv_keeps_its_commanded_speed_into_junctions(inputs_cache):
+    # SUMO reports speed 0 for one step where a moveToXY-driven vehicle enters some
+    # junctions (this one: junction C4 of the spider, at 12 m/s); the SDV's recorded (and
+    # planned-from) speed is the one lonplan gave it.
+    from lonplan.sim.drivers import ConstantSpeedDriver
+    from lonplan.sim.episode import run_episode
+
+    config = short_config(network="spider", predictor="constant_speed", duration_s=15.0)
+    trace = run_episode(config, 2, driver=ConstantSpeedDriver(12.0), inputs_cache=inputs_cache)
+    lanes = [snap.lane_ids[0] for snap in trace.snapshots]
+    assert ":C4_2_0" in lanes[2:]  # the junction lane where SUMO reported 0
+    np.testing.assert_allclose(trace.sdv_speed_mps[2:], 12.0, atol=1e-6)
+
+
 def test_episode_metrics_keys_and_values(constant_speed_trace):
     config = short_config(predictor="constant_speed")
     m = episode_metrics(constant_speed_trace, config)
