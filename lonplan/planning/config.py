@@ -358,7 +358,8 @@ class PlanConfig:
             (each at most ``speed_solver.max_iter``) get what the path QPs left, and the
             fallback chain goes on to the previous plan when it is spent. Both QPs have
             about 500 variables and cost about the same per iteration (27 us here), so
-            the budget bounds the cycle's QP time (700: about 20 ms).
+            the budget bounds the cycle's QP time: 600 iterations are about 16 ms, plus
+            about 1 ms a solve of updates, factorizations and polishing.
     """
 
     name: str = "default"
@@ -369,8 +370,8 @@ class PlanConfig:
     speed_solver: SolverConfig = field(default_factory=lambda: SOLVER_SPEED)
     previous_plan_max_age_s: float = 1.0
     stop_at_route_end: bool = False
-    path_iterations_per_cycle: int = 250
-    qp_iterations_per_cycle: int = 700
+    path_iterations_per_cycle: int = 200
+    qp_iterations_per_cycle: int = 600
 
     def __post_init__(self) -> None:
         _non_negative("PlanConfig", previous_plan_max_age_s=self.previous_plan_max_age_s)
