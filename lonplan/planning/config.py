@@ -90,9 +90,10 @@ percentile than 1e-4)."""
 SOLVER_SPEED = SolverConfig(eps_abs=1e-3, eps_rel=1e-3, rho=0.1, scaling=10, max_iter=600)
 """OSQP's own rho and scaling (on speed QPs from logs, half the iterations of unscaled),
 millimetre tolerances (median iterations 325 -> 125 on closed-loop speed QPs against 1e-4),
-and a cap of 600 iterations (about 12 ms here): the planner checks an iterate at the cap
-like a solution (bounds within 5 cm, limits, kinematics) and takes it as
-OPTIMAL_INACCURATE, or falls back. On 56 capped speed QPs of the AV2 log replays, the
+and a cap of 600 iterations (about 16 ms here; the planner's per-cycle budget,
+``PlanConfig.qp_iterations_per_cycle``, may stop a solve earlier): the planner checks an
+iterate at the cap like a solution (bounds within 5 cm, limits, kinematics) and takes it
+as OPTIMAL_INACCURATE, or falls back. On 56 capped speed QPs of the AV2 log replays, the
 iterate's objective was within 2.4e-3 of the converged one, its positions within 0.37 m
 (median 0.08 m). The QPs that reach the cap are emergency-braking ones: acceleration,
 jerk and hard s-bounds active at once, ADMM's hard case."""
@@ -344,8 +345,9 @@ class PlanConfig:
         path: the lateral QP.
         speed: the longitudinal QP.
         limits: the ego's limits.
-        path_solver: OSQP settings of the path QP (polishing off: on 321 knots of 0.5 m it cost 4 ms
-            against 1 ms of ADMM, and the planner clips to the bounds within 1 cm anyway).
+        path_solver: OSQP settings of the path QP (polishing off: on 321 knots of 0.5 m it
+            cost 4 ms against 1 ms of ADMM, and the planner clips to the bounds within 1 cm
+            anyway).
         speed_solver: OSQP settings of the speed QP (polishing on: 0.2 ms, and it makes
             the active stop and follow bounds exact).
         previous_plan_max_age_s: a previous plan older than this is not reused.

@@ -28,6 +28,9 @@ A cycle (:meth:`Planner.plan`):
    with the values read there.
    The reference also approaches the hard upper bounds and the following distance of
    likely actors (:func:`_approach`), so that the cost does not fight the bounds.
+   An ego at rest plans from where it is: hard upper bounds behind it (it came to rest
+   inside a stop gap) move onto it, and where less than ``_HOLD_GAP_M`` is left within
+   the next second, the plan is the hold itself, without a QP.
 4. Fallback chain, each step validated before it is accepted (an OSQP iterate stopped at
    the iteration cap is accepted when it passes the same checks: OPTIMAL_INACCURATE): path
    QP failed -> the reference itself (the ego's offset fading to 0), if it respects the
@@ -93,8 +96,8 @@ _V_TOL_MPS = 5e-2
 # An ADMM iterate's standstill creeps backwards by a few cm/s: it is clipped to rest (a
 # stopping QP at the iteration cap rejected for -0.06 m/s cost two more capped solves).
 _STANDSTILL_TOL_MPS = 0.1
-_AT_REST_MPS = 0.1
-_HOLD_GAP_M = 0.3
+_AT_REST_MPS = 0.1  # an ego this slow plans from rest (bounds behind it move onto it)
+_HOLD_GAP_M = 0.3  # less room than this within a second ahead of an ego at rest: hold
 _A_TOL_MPS2 = 5e-2
 _JERK_TOL_MPS3 = 0.5
 _CONVERGED_M = 0.02
