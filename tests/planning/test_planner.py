@@ -383,6 +383,7 @@ def test_a_spent_qp_budget_moves_the_chain_on_to_the_previous_plan():
     lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
     planner = Planner()
     run([lead], planner=planner, t_index=STEPS - 2)
+    # the same QPs (default knots and steps), the next cycle on a budget the path spends
     planner.config = PlanConfig(path_iterations_per_cycle=25, qp_iterations_per_cycle=26)
     _, _, result = run([lead], planner=planner, t_index=STEPS - 1)
     assert result.status is PlanStatus.FALLBACK_PREVIOUS and result.ok
