@@ -683,8 +683,8 @@ class Planner:
             ahead = slice(1, 1 + round(1.0 / cfg.speed.dt_s))
             if (sb.hard_upper_m[ahead] - reach.s_min_m[ahead] < _HOLD_GAP_M).any():
                 hold = (reach.s_min_m.copy(), np.zeros(n), np.zeros(n))
-                v_cap_hold = caps(s_guess, s_guess)[1]
-                if not _speed_problems(*hold, sb, v_cap_hold, cfg):
+                # At zero speed no cap binds: only the hard bounds and limits are checked.
+                if not _speed_problems(*hold, sb, np.full(n, np.inf), cfg):
                     return hold
         if (sb.hard_upper_m[1:] < reach.s_min_m[1:] - _S_TOL_M).any() or (
             sb.hard_lower_m[1:] > reach.s_max_m[1:] + _S_TOL_M
