@@ -272,11 +272,14 @@ class EpisodeTrace:
         sdv_speed_mps: (T,) SDV speed.
         sdv_length_m / sdv_width_m: SDV size.
         progress_m: (T,) arc length along the route since the start.
-        min_ttc_s: (T,) smallest TTC with any actor (inf: none within the horizon).
+        min_ttc_s: (T,) smallest TTC with any actor (inf: none within the horizon), the
+            actors at constant velocity.
+        min_ttc_lanes_s: (T,) the same with the actors along their route lanes.
         in_contact: (T,) the SDV touches some actor.
         on_drivable: (T,) every SDV corner is on the drivable area.
         collisions: the collision events.
         near_miss_events: (actor id, time) of each first near-miss step with an actor.
+        near_miss_lanes_events: the same by ``min_ttc_lanes_s``'s TTC.
         cycles: one record per planning cycle.
         snapshots: the per-step snapshots (for figures).
         motions: (T,) the motion followed at each step (None under SUMO's control).
@@ -298,10 +301,12 @@ class EpisodeTrace:
     sdv_width_m: float
     progress_m: FloatArray = field(repr=False)
     min_ttc_s: FloatArray = field(repr=False)
+    min_ttc_lanes_s: FloatArray = field(repr=False)
     in_contact: np.ndarray = field(repr=False)
     on_drivable: np.ndarray = field(repr=False)
     collisions: tuple[CollisionEvent, ...]
     near_miss_events: tuple[tuple[str, float], ...]
+    near_miss_lanes_events: tuple[tuple[str, float], ...]
     cycles: tuple[CycleRecord, ...] = field(repr=False)
     snapshots: tuple[Snapshot, ...] = field(repr=False)
     motions: tuple[PlannedMotion | None, ...] = field(repr=False)
@@ -441,6 +446,43 @@ def _with(trace: EpisodeTrace, **changes: object) -> EpisodeTrace:
     return dataclasses.replace(trace, **changes)  # type: ignore[arg-type]
 
 
+class _NearMisses:
+    """Near-miss events from per-step TTCs: the first step below the threshold with an actor."""
+
+    def __init__(self, threshold_s: float) -> None:
+        self.threshold_s = threshold_s
+        self.events: list[tuple[str, float]] = []
+        self.min_ttc_s: list[float] = []
+        self._close: set[str] = set()
+
+    def update(self, ids: tuple[str, ...], ttc_s: FloatArray, now_s: float) -> None:
+        """One step's TTCs (A,) with the actors ``ids`` that the SDV does not touch."""
+        close = {ids[j] for j in np.flatnonzero(ttc_s < self.threshold_s)}
+        self.events.extend((vid, now_s) for vid in sorted(close - self._close))
+        self._close = close
+        self.min_ttc_s.append(float(ttc_s.min()) if len(ttc_s) else np.inf)
+
+
+def _actor_chains(world: SumoWorld, snap: Snapshot, horizon_s: float) -> list[LaneChain | None]:
+    """Each other actor's route lane chain, long enough for the TTC horizon.
+
+    None for actors too far to meet the SDV within it (their TTC is inf either way).
+    """
+    sdv, v_sdv = snap.center_m[0], float(snap.speed_mps[0])
+    out: list[LaneChain | None] = []
+    for j in range(1, len(snap.ids)):
+        v = float(snap.speed_mps[j])
+        reach = (v_sdv + abs(v)) * horizon_s + float(snap.length_m[0] + snap.length_m[j])
+        if float(np.linalg.norm(snap.center_m[j] - sdv)) > reach:
+            out.append(None)
+            continue
+        lanes = world.lane_chain(
+            snap.ids[j], snap.lane_ids[j], int(snap.route_index[j]), abs(v) * horizon_s + 10.0
+        )
+        out.append(lanes if len(lanes.lane_ids) else None)
+    return out
+
+
 def _drive(
     config: SimConfig,
     world: SumoWorld,
@@ -462,14 +504,14 @@ def _drive(
         world.take_control()
     driver.start(world)
 
-    times, xys, headings, speeds, prog, ttcs, contact, on_area = ([] for _ in range(8))
+    times, xys, headings, speeds, prog, contact, on_area = ([] for _ in range(7))
+    near_cv = _NearMisses(config.near_miss_ttc_s)
+    near_lanes = _NearMisses(config.near_miss_ttc_s)
     snaps: list[Snapshot] = []
     motions: list[PlannedMotion | None] = []
     cycles: list[CycleRecord] = []
     collisions: list[CollisionEvent] = []
-    near: list[tuple[str, float]] = []
     touching: set[str] = set()
-    near_now: set[str] = set()
     motion: PlannedMotion | None = None
     motion_t0 = t0
     route: LaneChain | None = None
@@ -531,16 +573,18 @@ def _drive(
             route, center, heading, speed, length, width,
             oc, oh, snap.velocity_mps[others], ol, ow, config.ttc_horizon_s,
         )  # fmt: skip
-        ttc_free = np.where(hits, np.inf, ttc)
-        close = {ids[j] for j in np.flatnonzero(ttc_free < config.near_miss_ttc_s)}
-        near.extend((vid, now) for vid in sorted(close - near_now))
-        near_now = close
+        near_cv.update(ids, np.where(hits, np.inf, ttc), now)
+        ttc_lanes = sdv_ttc(
+            route, center, heading, speed, length, width,
+            oc, oh, snap.velocity_mps[others], ol, ow, config.ttc_horizon_s,
+            other_chains=_actor_chains(world, snap, config.ttc_horizon_s),
+        )  # fmt: skip
+        near_lanes.update(ids, np.where(hits, np.inf, ttc_lanes), now)
         times.append(now)
         xys.append(center)
         headings.append(heading)
         speeds.append(speed)
         prog.append(progress.update(center))
-        ttcs.append(float(ttc_free.min()) if len(ttc_free) else np.inf)
         contact.append(bool(hits.any()))
         on_area.append(on)
         snaps.append(snap)
@@ -567,11 +611,13 @@ def _drive(
         sdv_length_m=length,
         sdv_width_m=width,
         progress_m=np.asarray(prog, dtype=np.float64),
-        min_ttc_s=np.asarray(ttcs, dtype=np.float64),
+        min_ttc_s=np.asarray(near_cv.min_ttc_s, dtype=np.float64),
+        min_ttc_lanes_s=np.asarray(near_lanes.min_ttc_s, dtype=np.float64),
         in_contact=np.asarray(contact, dtype=bool),
         on_drivable=np.asarray(on_area, dtype=bool),
         collisions=tuple(collisions),
-        near_miss_events=tuple(near),
+        near_miss_events=tuple(near_cv.events),
+        near_miss_lanes_events=tuple(near_lanes.events),
         cycles=tuple(cycles),
         snapshots=tuple(snaps),
         motions=tuple(motions),

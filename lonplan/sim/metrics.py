@@ -7,7 +7,10 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
 - ``distance_km``: distance the SDV drove; ``progress_m``: arc length along its route;
 - ``near_misses``: near-miss events (TTC < 1.5 s with an actor it does not touch);
   ``near_miss_steps``: steps with one; ``min_ttc_s``: the smallest TTC, capped at the TTC
-  horizon (3 s: "no conflict within 3 s");
+  horizon (3 s: "no conflict within 3 s"). The TTC moves the SDV along its route lanes and
+  the actors at constant velocity (nuPlan's actor model); ``near_misses_lanes`` /
+  ``near_miss_lanes_steps`` / ``min_ttc_lanes_s`` are the same with the actors along their
+  route lanes too (a turning car follows its turn, instead of a tangent through the SDV);
 - ``comfort_step_share``: share of steps within every nuPlan comfort bound
   (:mod:`lonplan.sim.comfort`), ``comfortable``: all of them; ``comfort_within``: share per
   channel;
@@ -44,7 +47,8 @@ from lonplan.datagen.traffic import STEP_S
 from lonplan.sim.comfort import CHANNELS, comfort_signals
 from lonplan.sim.episode import EpisodeTrace, SimConfig
 
-METRICS_FORMAT_VERSION = 1
+METRICS_FORMAT_VERSION = 2
+"""2: the lane-following TTC's near misses (``near_misses_lanes`` ...) added."""
 
 EPISODE_KEYS: tuple[str, ...] = (
     "episode_id",
@@ -59,6 +63,9 @@ EPISODE_KEYS: tuple[str, ...] = (
     "near_misses",
     "near_miss_steps",
     "min_ttc_s",
+    "near_misses_lanes",
+    "near_miss_lanes_steps",
+    "min_ttc_lanes_s",
     "comfort_step_share",
     "comfortable",
     "comfort_within",
@@ -76,6 +83,9 @@ EPISODE_KEYS: tuple[str, ...] = (
 )
 """Keys of an episode's result (see the module docstring)."""
 
+FORMAT_2_KEYS: tuple[str, ...] = ("near_misses_lanes", "near_miss_lanes_steps", "min_ttc_lanes_s")
+"""Episode keys that results of format 1 lack."""
+
 AGGREGATE_KEYS: tuple[str, ...] = (
     "episodes",
     "steps",
@@ -90,6 +100,9 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "near_miss_step_share",
     "min_ttc_s_median",
     "min_ttc_s_min",
+    "near_misses_lanes",
+    "near_misses_lanes_per_km",
+    "min_ttc_lanes_s_median",
     "progress_m_mean",
     "comfort_step_share",
     "comfortable_episode_share",
@@ -124,6 +137,7 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
     for c in cycles:
         statuses[c.status] = statuses.get(c.status, 0) + 1
     min_ttc = float(np.min(trace.min_ttc_s)) if steps else math.inf
+    min_ttc_lanes = float(np.min(trace.min_ttc_lanes_s)) if steps else math.inf
     return {
         "episode_id": trace.episode_id,
         "sdv_id": trace.sdv_id,
@@ -137,6 +151,9 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "near_misses": len(trace.near_miss_events),
         "near_miss_steps": int(np.sum(trace.min_ttc_s < config.near_miss_ttc_s)),
         "min_ttc_s": round(min(min_ttc, config.ttc_horizon_s), 4),
+        "near_misses_lanes": len(trace.near_miss_lanes_events),
+        "near_miss_lanes_steps": int(np.sum(trace.min_ttc_lanes_s < config.near_miss_ttc_s)),
+        "min_ttc_lanes_s": round(min(min_ttc_lanes, config.ttc_horizon_s), 4),
         "comfort_step_share": round(float(signals.comfortable.mean()) if steps else 1.0, 6),
         "comfortable": bool(signals.comfortable.all()),
         "comfort_within": {ch: round(float(signals.within[ch].mean()), 6) for ch in CHANNELS},
@@ -186,6 +203,7 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     cycle = [s for e in episodes for s in e["cycle_time_s"]]
     cycles = total("plan_cycles")
     ttc = [float(e["min_ttc_s"]) for e in episodes]
+    ttc_lanes = [float(e["min_ttc_lanes_s"]) for e in episodes]
     return {
         "episodes": n,
         "steps": steps,
@@ -200,6 +218,9 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "near_miss_step_share": _r(total("near_miss_steps") / steps, 6) if steps else None,
         "min_ttc_s_median": _r(float(np.median(ttc))) if n else None,
         "min_ttc_s_min": _r(min(ttc)) if n else None,
+        "near_misses_lanes": total("near_misses_lanes"),
+        "near_misses_lanes_per_km": per_km("near_misses_lanes"),
+        "min_ttc_lanes_s_median": _r(float(np.median(ttc_lanes))) if n else None,
         "progress_m_mean": _r(float(np.mean([e["progress_m"] for e in episodes])), 3)
         if n
         else None,
@@ -261,6 +282,7 @@ COMPARE_METRICS: tuple[CompareMetric, ...] = (
     CompareMetric("at-fault coll./ep", "at_fault_collisions", None, "lower"),
     CompareMetric("near misses/km", "near_misses", "distance_km", "lower"),
     CompareMetric("min TTC (s)", "min_ttc_s", None, "higher"),
+    CompareMetric("near misses/km, lanes", "near_misses_lanes", "distance_km", "lower"),
     CompareMetric("progress (m)", "progress_m", None, "higher"),
     CompareMetric("comfort steps", "comfort_step_share", None, "higher"),
     CompareMetric("off-road steps", "drivable_violation_steps", "steps", "lower"),

@@ -40,7 +40,12 @@ from lonplan.datagen.sumo_tools import sumo_version
 from lonplan.errors import ConfigError
 from lonplan.io.atomic import write_text_atomic
 from lonplan.sim.episode import SimConfig, run_episode
-from lonplan.sim.metrics import METRICS_FORMAT_VERSION, aggregate, episode_metrics
+from lonplan.sim.metrics import (
+    FORMAT_2_KEYS,
+    METRICS_FORMAT_VERSION,
+    aggregate,
+    episode_metrics,
+)
 from lonplan.sim.sumo import sumo_api
 
 RUN_FILE = "run.json"
@@ -213,11 +218,22 @@ def _episode_job(job: tuple[SimConfig, int, str, bool, str | None]) -> tuple[str
 
 
 def load_episodes(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """Every episode result of a run folder, by episode id."""
+    """Every episode result of a run folder, by episode id.
+
+    Raises:
+        ConfigError: a result of an older format (without :data:`FORMAT_2_KEYS`).
+    """
     folder = Path(out_dir) / EPISODES_DIR
     results = []
     for path in sorted(folder.glob("*.json")):
-        results.append(json.loads(path.read_text()))
+        result = json.loads(path.read_text())
+        missing = [k for k in FORMAT_2_KEYS if k not in result]
+        if missing:
+            raise ConfigError(
+                f"{path}: no {', '.join(missing)} (written by an older lonplan): run into a "
+                "new folder"
+            )
+        results.append(result)
     return results
 
 

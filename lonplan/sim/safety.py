@@ -30,6 +30,7 @@ Shapes: A other actors, N TTC samples.
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +39,7 @@ import shapely
 
 from lonplan.geometry import FloatArray, box_corners
 from lonplan.map.lane_map import LaneMap
-from lonplan.sim.boxes import boxes_overlap, time_to_collision
+from lonplan.sim.boxes import boxes_overlap, time_to_collision_sampled
 from lonplan.sim.routes import LaneChain, edge_of, lane_index_of, project_on_polyline
 
 STOPPED_SPEED_MPS = 0.05
@@ -212,34 +213,60 @@ def sdv_ttc(
     other_width_m: FloatArray,
     horizon_s: float = 3.0,
     dt_s: float = 0.1,
+    other_chains: Sequence[LaneChain | None] | None = None,
 ) -> FloatArray:
     """(A,) TTC of the SDV with each other actor (inf: none within the horizon, or skipped).
 
     The SDV moves along ``chain`` (straight along its heading where there is none) at its
-    current speed; actors behind its rear axle, and all actors while the SDV is stopped,
-    get inf.
+    current speed; so does each other actor along its entry of ``other_chains`` (at its
+    speed, keeping its offset), and at its constant velocity where it has none. Actors
+    behind its rear axle, and all actors while the SDV is stopped, get inf.
     """
     a = len(other_center_m)
     out = np.full(a, np.inf)
     if a == 0 or sdv_speed_mps <= STOPPED_SPEED_MPS:
         return out
-    t = np.arange(round(horizon_s / dt_s) + 1) * dt_s
-    if chain is not None and len(chain.stations_s_m) >= 2:
-        s0, l0 = project_on_polyline(chain.centerline_m, chain.stations_s_m, sdv_center_m)
-        centers, headings = along_chain(chain, np.asarray(s0 + sdv_speed_mps * t, np.float64), l0)
-    else:
-        forward = np.array([np.cos(sdv_heading_rad), np.sin(sdv_heading_rad)])
-        centers = sdv_center_m + (sdv_speed_mps * t)[:, None] * forward
-        headings = np.full(len(t), sdv_heading_rad)
+    t = np.arange(round(horizon_s / dt_s) + 1, dtype=np.float64) * dt_s
+    centers, headings = _moving_along(
+        chain, np.asarray(sdv_center_m, np.float64), sdv_heading_rad,
+        sdv_speed_mps * np.array([np.cos(sdv_heading_rad), np.sin(sdv_heading_rad)]), t,
+    )  # fmt: skip
     keep = ~is_behind_rear_axle(sdv_center_m, sdv_heading_rad, sdv_length_m, other_center_m)
-    if keep.any():
-        idx = np.flatnonzero(keep)
-        out[idx] = time_to_collision(
-            centers, headings, sdv_length_m, sdv_width_m,
-            other_center_m[idx], other_heading_rad[idx], other_velocity_mps[idx],
-            other_length_m[idx], other_width_m[idx], dt_s,
+    if not keep.any():
+        return out
+    idx = np.flatnonzero(keep)
+    oc = np.empty((len(t), len(idx), 2))
+    oh = np.empty((len(t), len(idx)))
+    for col, j in enumerate(idx.tolist()):
+        oc[:, col], oh[:, col] = _moving_along(
+            None if other_chains is None else other_chains[j],
+            np.asarray(other_center_m[j], np.float64), float(other_heading_rad[j]),
+            np.asarray(other_velocity_mps[j], np.float64), t,
         )  # fmt: skip
+    out[idx] = time_to_collision_sampled(
+        centers, headings, sdv_length_m, sdv_width_m,
+        oc, oh, other_length_m[idx], other_width_m[idx], dt_s,
+    )  # fmt: skip
     return out
+
+
+def _moving_along(
+    chain: LaneChain | None,
+    center_m: FloatArray,
+    heading_rad: float,
+    velocity_mps: FloatArray,
+    t_s: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Centers (N,2) and headings (N,) at times t (N,).
+
+    Along the chain at the current speed, keeping the lateral offset; at the constant
+    velocity where there is no chain.
+    """
+    if chain is not None and len(chain.stations_s_m) >= 2:
+        s0, l0 = project_on_polyline(chain.centerline_m, chain.stations_s_m, center_m)
+        speed = float(np.hypot(*velocity_mps))
+        return along_chain(chain, np.asarray(s0 + speed * t_s, np.float64), l0)
+    return center_m + t_s[:, None] * velocity_mps, np.full(len(t_s), heading_rad)
 
 
 def sdv_corners(

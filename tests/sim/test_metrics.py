@@ -9,7 +9,9 @@ def _episode(i, collisions, km, progress, ttc=3.0):
     return {
         "episode_id": f"e{i}", "steps": 201, "at_fault_collisions": collisions,
         "collisions": collisions, "distance_km": km, "progress_m": progress, "near_misses": 0,
-        "near_miss_steps": 0, "min_ttc_s": ttc, "comfort_step_share": 1.0, "comfortable": True,
+        "near_miss_steps": 0, "min_ttc_s": ttc, "near_misses_lanes": int(ttc < 1.5),
+        "near_miss_lanes_steps": int(ttc < 1.5), "min_ttc_lanes_s": ttc,
+        "comfort_step_share": 1.0, "comfortable": True,
         "drivable_violation_steps": 0,
         "plan_cycles": 100, "fallback_cycles": 1, "cycles_with_trajectory": 100,
         "solve_time_s": [0.001, 0.002], "cycle_time_s": [0.1], "timings_s": {"total": 10.0},
@@ -28,6 +30,7 @@ def test_aggregate_pools_over_episodes():
     agg = aggregate([_episode(0, 1, 0.2, 150.0), _episode(1, 0, 0.3, 250.0, 1.0)])
     assert agg["at_fault_collisions_per_km"] == pytest.approx(2.0)
     assert agg["progress_m_mean"] == 200.0 and agg["min_ttc_s_min"] == 1.0
+    assert agg["near_misses_lanes_per_km"] == pytest.approx(2.0)
     assert agg["fallback_rate"] == 0.01 and agg["solve_time_s_p50"] == pytest.approx(0.0015)
 
 

@@ -75,3 +75,12 @@ def test_workers_and_shards_fill_one_run(tmp_path):
     b = simulate(tmp_path, config, 4, shard=(1, 2), workers=2, progress=False)
     assert sorted(a.ran + b.ran) == [config.episode_id(i) for i in range(4)]
     assert b.metrics["aggregate"]["episodes"] == 4
+
+
+def test_results_of_an_older_format_are_refused(run_dir, tmp_path):
+    (tmp_path / "episodes").mkdir()
+    result = json.loads(next((run_dir / "episodes").glob("*.json")).read_text())
+    del result["near_misses_lanes"]
+    (tmp_path / "episodes" / "old.json").write_text(json.dumps(result))
+    with pytest.raises(ConfigError, match="near_misses_lanes"):
+        runner.load_episodes(tmp_path)

@@ -89,6 +89,30 @@ def test_sdv_ttc_along_a_turning_route():
     assert np.isfinite(along[0]) and math.isinf(straight[0])
 
 
+def test_sdv_ttc_moves_a_turning_car_along_its_lanes():
+    # A car heads south towards the SDV's road and turns left onto a road 6 m beside it:
+    # at constant velocity it crosses the SDV's path, along its lanes it never comes close.
+    theta = np.linspace(np.pi, 1.5 * np.pi, 31)
+    arc = np.stack([26.0 + 6.0 * np.cos(theta), 12.0 + 6.0 * np.sin(theta)], 1)
+    east = np.stack([26.0 + np.arange(1, 60.0), np.full(59, 6.0)], 1)
+    xy = np.vstack([np.array([[20.0, 20.0]]), arc, east])
+    turn = LaneChain(("t",), xy, arc_length(xy), np.zeros(len(xy), dtype=np.int64))
+    car = (
+        np.array([[20.0, 12.0]]),
+        np.array([-np.pi / 2]),
+        np.array([[0.0, -8.0]]),
+        np.array([4.5]),
+        np.array([1.8]),
+    )
+    sdv = (_straight_chain(), np.zeros(2), 0.0, 10.0, 4.5, 1.8)
+    straight = sdv_ttc(*sdv, *car)
+    along = sdv_ttc(*sdv, *car, other_chains=[turn])
+    assert 1.0 < straight[0] < 2.0
+    assert math.isinf(along[0])
+    # without a chain an actor keeps its constant velocity
+    np.testing.assert_array_equal(sdv_ttc(*sdv, *car, other_chains=[None]), straight)
+
+
 def test_oracle_mixture_spreads_along_the_heading_by_the_brackets():
     from lonplan.sim.oracle import as_mixture
     from lonplan.timing import TimedTrajectory
