@@ -15,11 +15,13 @@ every other box at every 0.1 s step (:func:`lonplan.sim.boxes.boxes_overlap`). A
   corners lie on lanes of one edge with different indices) or is off the drivable area.
 
 Time to collision (TTC): the SDV moves along its route lanes at its current speed, keeping
-its lateral offset; every other actor at its constant velocity and heading; the TTC with an
-actor is the first touching time within ``horizon_s`` (sampled every 0.1 s, refined by
-bisection). As in nuPlan, actors behind the SDV's rear axle are skipped, and so is a stopped
-SDV. A *near miss* is a step whose TTC with some actor is below the threshold (1.5 s) while
-the two do not touch; a near-miss event is the first such step with an actor.
+its lateral offset; every other actor at its constant velocity and heading (nuPlan's actor
+model), or, given their route lanes, along them as the SDV does (a turning car then follows
+its turn instead of its tangent); the TTC with an actor is the first touching time within
+``horizon_s`` (sampled every 0.1 s, refined by bisection). As in nuPlan, actors behind the
+SDV's rear axle are skipped, and so is a stopped SDV. A *near miss* is a step whose TTC
+with some actor is below the threshold (1.5 s) while the two do not touch; a near-miss
+event is the first such step with an actor.
 
 Drivable area: each of the step's SDV box corners must lie within ``DRIVABLE_TOLERANCE_M``
 of a lane polygon or a drivable-area polygon of the map.
