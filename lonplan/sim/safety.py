@@ -229,46 +229,43 @@ def sdv_ttc(
     if a == 0 or sdv_speed_mps <= STOPPED_SPEED_MPS:
         return out
     t = np.arange(round(horizon_s / dt_s) + 1, dtype=np.float64) * dt_s
-    centers, headings = _moving_along(
-        chain, np.asarray(sdv_center_m, np.float64), sdv_heading_rad,
-        sdv_speed_mps * np.array([np.cos(sdv_heading_rad), np.sin(sdv_heading_rad)]), t,
-    )  # fmt: skip
+    if chain is not None and len(chain.stations_s_m) >= 2:
+        centers, headings = _along_lanes(chain, sdv_center_m, sdv_speed_mps, t)
+    else:
+        forward = np.array([np.cos(sdv_heading_rad), np.sin(sdv_heading_rad)])
+        centers = sdv_center_m + (sdv_speed_mps * t)[:, None] * forward
+        headings = np.full(len(t), sdv_heading_rad)
     keep = ~is_behind_rear_axle(sdv_center_m, sdv_heading_rad, sdv_length_m, other_center_m)
     if not keep.any():
         return out
     idx = np.flatnonzero(keep)
-    oc = np.empty((len(t), len(idx), 2))
-    oh = np.empty((len(t), len(idx)))
+    oc = np.asarray(other_center_m, np.float64)[idx]
+    ov = np.asarray(other_velocity_mps, np.float64)[idx]
+    # Constant velocity for all at once (T, A', 2); the actors with lanes are then redone.
+    other_c = oc[None] + ov[None] * t[:, None, None]
+    other_h = np.repeat(np.asarray(other_heading_rad, np.float64)[idx][None], len(t), axis=0)
     for col, j in enumerate(idx.tolist()):
-        oc[:, col], oh[:, col] = _moving_along(
-            None if other_chains is None else other_chains[j],
-            np.asarray(other_center_m[j], np.float64), float(other_heading_rad[j]),
-            np.asarray(other_velocity_mps[j], np.float64), t,
-        )  # fmt: skip
+        lanes = None if other_chains is None else other_chains[j]
+        if lanes is not None and len(lanes.stations_s_m) >= 2:
+            other_c[:, col], other_h[:, col] = _along_lanes(
+                lanes, oc[col], float(np.hypot(*ov[col])), t
+            )
     out[idx] = time_to_collision_sampled(
         centers, headings, sdv_length_m, sdv_width_m,
-        oc, oh, other_length_m[idx], other_width_m[idx], dt_s,
+        other_c, other_h, other_length_m[idx], other_width_m[idx], dt_s,
     )  # fmt: skip
     return out
 
 
-def _moving_along(
-    chain: LaneChain | None,
-    center_m: FloatArray,
-    heading_rad: float,
-    velocity_mps: FloatArray,
-    t_s: FloatArray,
+def _along_lanes(
+    chain: LaneChain, center_m: FloatArray, speed_mps: float, t_s: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Centers (N,2) and headings (N,) at times t (N,).
+    """Centers (N,2) and headings (N,) at times t (N,) along a chain.
 
-    Along the chain at the current speed, keeping the lateral offset; at the constant
-    velocity where there is no chain.
+    From the projection of ``center_m``, at a constant speed, keeping the lateral offset.
     """
-    if chain is not None and len(chain.stations_s_m) >= 2:
-        s0, l0 = project_on_polyline(chain.centerline_m, chain.stations_s_m, center_m)
-        speed = float(np.hypot(*velocity_mps))
-        return along_chain(chain, np.asarray(s0 + speed * t_s, np.float64), l0)
-    return center_m + t_s[:, None] * velocity_mps, np.full(len(t_s), heading_rad)
+    s0, l0 = project_on_polyline(chain.centerline_m, chain.stations_s_m, center_m)
+    return along_chain(chain, np.asarray(s0 + speed_mps * t_s, np.float64), l0)
 
 
 def sdv_corners(
