@@ -5,13 +5,15 @@ A SUMO lane id is its edge id, ``_`` and its index (internal junction lanes too:
 without the network file. A route's lane chain follows the map's successors only (normal
 lane -> internal lanes -> next route edge), so it is a path of the lane graph:
 
-- Backwards over the route's edges, each edge keeps the lanes from which the rest of the
-  chain can be reached; where no lane of an edge leads on (the route needs a lane change on
-  a later edge), the chain is cut there and the next call, further along, goes on.
-- The chain starts on the vehicle's lane where that lane leads on, else on the nearest
-  (by lane index) lane of its edge that does: the planner then changes lanes at once.
-- Between two edges, the connection whose target lane keeps the chain going is taken;
-  among several, the one with the smallest change of lane index.
+- Backwards over the route's edges, each lane gets its reach: the furthest route edge
+  that successors lead to from it. Where the route needs a lane change on a later edge, the
+  chain ends on the lanes that lead furthest (the next call, further along, goes on), so a
+  junction that they still pass (a turn) is in the chain.
+- The chain starts on the vehicle's lane where that lane reaches as far as any lane of its
+  edge, else on the nearest (by lane index) lane that does: the planner then changes lanes
+  at once.
+- Between two edges, a connection whose target lane keeps that reach is taken; among
+  several, the one with the smallest change of lane index.
 - Only lanes of the vehicle's class are used (``kinds``; cars: vehicle lanes): SUMO's
   networks have bike lanes beside the car lanes, and a bike lane may be the one that
   leads to the next edge by successors.
@@ -217,30 +219,28 @@ class RouteLanes:
             if not ways:
                 return (lane_id,)
             edges = self._within_length(edges[1:], max_length_m)
-            ok = self._reachable(edges)
-            way = ([w for w in ways if w[-1] in ok[0]] or ways)[0]
+            reach = self._reach(edges)
+            way = max(ways, key=lambda w: reach[0].get(w[-1], -1))  # stable: the first
             prefix = () if way == (lane_id,) else (lane_id, *way[:-1])
             start = way[-1]
-            if start not in ok[0]:
+            if start not in reach[0]:
                 return (*prefix, start)
         else:
             edges = self._within_length(edges, max_length_m)
-            ok = self._reachable(edges)
-            if not ok[0]:
+            reach = self._reach(edges)
+            if not reach[0]:
                 return (lane_id,)
-            if lane_id in ok[0]:
+            furthest = max(reach[0].values())
+            if reach[0].get(lane_id) == furthest:
                 start = lane_id
-            else:  # change lanes at once to one that leads on
+            else:  # change lanes at once to one that leads as far as any
                 idx = lane_index_of(lane_id)
-                start = min(ok[0], key=lambda lid: (abs(lane_index_of(lid) - idx), lid))
+                best = [lid for lid, r in reach[0].items() if r == furthest]
+                start = min(best, key=lambda lid: (abs(lane_index_of(lid) - idx), lid))
         lanes = [*prefix, start]
-        current = start
-        for k in range(1, len(ok)):
-            if not ok[k]:
-                break
-            ways = [w for w in self.links(current, edges[k]) if w[-1] in ok[k]]
-            if not ways:
-                break
+        current, target = start, reach[0][start]
+        for k in range(1, target + 1):
+            ways = [w for w in self.links(current, edges[k]) if reach[k].get(w[-1]) == target]
             idx = lane_index_of(current)
             way = min(ways, key=lambda w: (abs(lane_index_of(w[-1]) - idx), len(w), w))
             lanes.extend(way)
@@ -263,24 +263,27 @@ class RouteLanes:
                 return edges[: k + 1]
         return edges
 
-    def _reachable(self, edges: list[str]) -> list[set[str]]:
-        """Per edge, its lanes from which the chain goes on to the (possibly cut) end."""
+    def _reach(self, edges: list[str]) -> list[dict[str, int]]:
+        """Per edge, each of its lanes' reach into ``edges``.
+
+        The reach is the index of the furthest edge that successors lead to from the lane
+        (its own edge's where none leads on).
+        """
         n = len(edges)
-        ok: list[set[str]] = [set() for _ in range(n)]
+        reach: list[dict[str, int]] = [{} for _ in range(n)]
         if not n:
-            return ok
-        ok[n - 1] = set(self.edge_lanes(edges[n - 1]))
+            return reach
+        reach[n - 1] = {lid: n - 1 for lid in self.edge_lanes(edges[n - 1])}
         for k in range(n - 2, -1, -1):
-            ok[k] = {
-                lid
+            after = reach[k + 1]
+            reach[k] = {
+                lid: max(
+                    (after[w[-1]] for w in self.links(lid, edges[k + 1]) if w[-1] in after),
+                    default=k,
+                )
                 for lid in self.edge_lanes(edges[k])
-                if any(w[-1] in ok[k + 1] for w in self.links(lid, edges[k + 1]))
             }
-            if not ok[k]:  # a lane change is needed on edge k + 1: cut the chain there
-                for j in range(k + 1, n):
-                    ok[j] = set()
-                ok[k] = set(self.edge_lanes(edges[k]))
-        return ok
+        return reach
 
 
 def _make_chain(lane_map: LaneMap, lane_ids: tuple[str, ...]) -> LaneChain:

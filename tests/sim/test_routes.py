@@ -126,3 +126,37 @@ def test_the_chain_behind_follows_the_route_through_a_split_turn():
     )
     chain = RouteLanes(lane_map).chain(["B", "C"], 1, "C_0", back_m=15.0)
     assert chain.lane_ids == ("B_0", ":J_1_0", ":J_2_0", "C_0")
+
+
+def test_the_chain_goes_on_through_a_turn_before_a_lane_change_it_cannot_make():
+    # A turns at J onto B's right lane; the route goes on from B's left lane only (a lane
+    # change on B). The chain still runs through the turn to B's end: a chain cut before J
+    # would hide the turn from the planner.
+    from lonplan.map import LaneMap
+    from tests.synthetic import lane_from_centerline, straight
+
+    def lane(lid, y, x0, x1, succ, internal=False):
+        return lane_from_centerline(
+            lid, straight(x0, x1, y), width_m=3.0, successors=succ, is_intersection=internal
+        )
+
+    lane_map = LaneMap(
+        [
+            lane("A_0", 0.0, 0.0, 50.0, (":J_0_0",)),
+            lane(":J_0_0", 0.0, 50.0, 60.0, ("B_0",), internal=True),
+            lane("B_0", 0.0, 60.0, 120.0, (":K_0_0",)),
+            lane("B_1", 3.0, 60.0, 120.0, (":K_1_0",)),
+            lane(":K_0_0", 0.0, 120.0, 130.0, ("E_0",), internal=True),
+            lane(":K_1_0", 3.0, 120.0, 130.0, ("D_0",), internal=True),
+            lane("D_0", 3.0, 130.0, 200.0, ()),
+            lane("E_0", 0.0, 130.0, 200.0, ()),
+        ],
+        map_id="late_change",
+    )
+    routes = RouteLanes(lane_map)
+    assert routes.chain(["A", "B", "D"], 0, "A_0", back_m=0.0).lane_ids == (
+        "A_0", ":J_0_0", "B_0",
+    )  # fmt: skip
+    # on B's right lane, the chain changes to the left one at once and goes on to D
+    on_b = routes.chain(["A", "B", "D"], 1, "B_0", back_m=0.0)
+    assert on_b.lane_ids == ("B_1", ":K_1_0", "D_0")
