@@ -53,11 +53,17 @@ are updated) and its previous plan, which warm starts the next cycle's solves an
 FALLBACK_PREVIOUS profile. :func:`plan` uses one planner per configuration in the process;
 pass ``planner=`` to hold your own (one per ego and episode).
 
+Where a route changes lanes at once (the closed loop's route lanes start on another lane
+of the ego's edge), :meth:`Planner.plan_lane_change` is the gap acceptance: the lane change
+is taken where its plan needs no fallback, else where keeping the lane does not plan
+better.
+
 Shapes: n path knots, T speed steps.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -231,6 +237,7 @@ class Planner:
         predictor: Any = None,
         route_lanes: Sequence[str] | None = None,
         cost_map: CostMap | None = None,
+        stop_at_route_end: bool | None = None,
     ) -> PlanResult:
         """One planning cycle (see the module docstring).
 
@@ -242,6 +249,8 @@ class Planner:
             route_lanes: the route's lane ids, each a successor of the one before; None:
                 read from the SDV's recorded future.
             cost_map: the cost map; None: ``costmap(scene, t_index, predictor=predictor)``.
+            stop_at_route_end: a stop fence where ``route_lanes`` end; None: the config's
+                ``stop_at_route_end``.
 
         Raises:
             SceneError: no SDV, the SDV unobserved at ``t_index``, or too far from its route.
@@ -275,13 +284,71 @@ class Planner:
             before = time.perf_counter()
             cost_map = costmap(scene, t, predictor=predictor)
             costmap_s = time.perf_counter() - before
-        result = self._cycle(scene, t, ego, ref, cost_map)
+        stop_at_end = cfg.stop_at_route_end if stop_at_route_end is None else stop_at_route_end
+        result = self._cycle(scene, t, ego, ref, cost_map, stop_at_end)
         result = _with_total(result, time.perf_counter() - start - costmap_s)
         self.previous = result
         return result
 
+    def plan_lane_change(
+        self,
+        scene: Scene,
+        t_index: int | None,
+        change_lanes: Sequence[str],
+        keep_lanes: Sequence[str],
+        cost_map: CostMap,
+    ) -> tuple[PlanResult, bool]:
+        """A cycle where the route needs a lane change now: change lanes, or wait for a gap.
+
+        The plan on ``change_lanes`` (the route from the target lane on) is taken where it
+        is OPTIMAL or OPTIMAL_INACCURATE with no violations. Else the cycle is planned again
+        on ``keep_lanes`` (the ego's own lane, with a stop fence where that lane leaves
+        the route), and the better of the two plans is taken: the lower status rank, then
+        fewer violations; the lane change on a tie. This is a gap acceptance read from the
+        planner's own predictions: a lane change into a car that the speed QP cannot yield
+        to (the car comes up the target lane alongside) waits, on the ego's lane, up to its
+        end. The second plan starts from the same previous plan as the first, and the
+        returned solve times are both plans' sums (what the cycle cost).
+
+        Returns:
+            The plan, and whether it changes lanes.
+
+        Raises:
+            SceneError, MapError: as :meth:`plan`, for either route.
+        """
+        before = (self.previous, self._path_warm)
+        change = self.plan(scene, t_index, route_lanes=change_lanes, cost_map=cost_map)
+        if change.status.rank <= PlanStatus.OPTIMAL_INACCURATE.rank and not change.violations:
+            return change, True
+        after_change = (self.previous, self._path_warm)
+        self.previous, self._path_warm = before
+        keep = self.plan(
+            scene, t_index, route_lanes=keep_lanes, cost_map=cost_map, stop_at_route_end=True
+        )
+        keeps = (keep.status.rank, len(keep.violations)) < (
+            change.status.rank,
+            len(change.violations),
+        )
+        chosen = keep if keeps else change
+        if not keeps:
+            self.previous, self._path_warm = after_change
+        a, b = change.solve_time_s, keep.solve_time_s
+        times = SolveTimes(
+            a.path_s + b.path_s, a.speed_s + b.speed_s, a.total_s + b.total_s,
+            a.qp_cpu_s + b.qp_cpu_s,
+        )  # fmt: skip
+        chosen = dataclasses.replace(chosen, solve_time_s=times)
+        self.previous = chosen
+        return chosen, not keeps
+
     def _cycle(
-        self, scene: Scene, t: int, ego: EgoState, ref: ReferenceLine, cost_map: CostMap
+        self,
+        scene: Scene,
+        t: int,
+        ego: EgoState,
+        ref: ReferenceLine,
+        cost_map: CostMap,
+        stop_at_end: bool,
     ) -> PlanResult:
         cfg = self.config
         stage = _Stage()
@@ -315,7 +382,7 @@ class Planner:
         ]
         if lateral_stop_s is not None:
             fence_arcs.append(float(np.interp(lateral_stop_s, knots, path.arc_m)))
-        if cfg.stop_at_route_end and ref.route_end_s_m < knots[-1]:
+        if stop_at_end and ref.route_end_s_m < knots[-1]:
             fence_arcs.append(float(np.interp(ref.route_end_s_m, knots, path.arc_m)))
         stop_line = min(fence_arcs, default=math.inf) - ego.length_m / 2 - cfg.speed.stop_gap_m
         fences = np.full(len(times), stop_line)
@@ -1043,8 +1110,6 @@ def _violations(
 
 
 def _with_total(result: PlanResult, total_s: float) -> PlanResult:
-    import dataclasses
-
     times = dataclasses.replace(result.solve_time_s, total_s=total_s)
     return dataclasses.replace(result, solve_time_s=times)
 

@@ -163,9 +163,20 @@ class Driver(abc.ABC):
 
     @abc.abstractmethod
     def plan(
-        self, scene: Scene, route: LaneChain, world: SumoWorld, time_s: float, horizon_s: float
+        self,
+        scene: Scene,
+        route: LaneChain,
+        world: SumoWorld,
+        time_s: float,
+        horizon_s: float,
+        keep_route: LaneChain | None = None,
     ) -> tuple[PlannedMotion | None, CycleRecord]:
-        """The motion to follow from now, and the cycle's record."""
+        """The motion to follow from now, and the cycle's record.
+
+        ``keep_route``: where ``route`` changes lanes at once (the SDV's lane does not lead
+        as far along the route), the chain that keeps the SDV's lane; a driver may wait on
+        it for a gap. None where no lane change is due.
+        """
 
 
 class SumoDriver(Driver):
@@ -175,7 +186,13 @@ class SumoDriver(Driver):
     controls = False
 
     def plan(
-        self, scene: Scene, route: LaneChain, world: SumoWorld, time_s: float, horizon_s: float
+        self,
+        scene: Scene,
+        route: LaneChain,
+        world: SumoWorld,
+        time_s: float,
+        horizon_s: float,
+        keep_route: LaneChain | None = None,
     ) -> tuple[PlannedMotion | None, CycleRecord]:
         """No motion: SUMO moves the SDV."""
         return None, CycleRecord(time_s, "sumo", True, False, None, 0.0)
@@ -198,7 +215,13 @@ class ConstantSpeedDriver(Driver):
         self.speed_mps = float(speed_mps)
 
     def plan(
-        self, scene: Scene, route: LaneChain, world: SumoWorld, time_s: float, horizon_s: float
+        self,
+        scene: Scene,
+        route: LaneChain,
+        world: SumoWorld,
+        time_s: float,
+        horizon_s: float,
+        keep_route: LaneChain | None = None,
     ) -> tuple[PlannedMotion | None, CycleRecord]:
         """Constant speed along the route's centerline from the SDV's projection."""
         started = time.perf_counter()
@@ -272,7 +295,13 @@ class PlannerDriver(Driver):
         self.planner.reset()  # no previous plan from another episode; workspaces kept
 
     def plan(
-        self, scene: Scene, route: LaneChain, world: SumoWorld, time_s: float, horizon_s: float
+        self,
+        scene: Scene,
+        route: LaneChain,
+        world: SumoWorld,
+        time_s: float,
+        horizon_s: float,
+        keep_route: LaneChain | None = None,
     ) -> tuple[PlannedMotion | None, CycleRecord]:
         """Cost map and plan at now; see the module docstring for failures."""
         from lonplan.costmap import RESOLUTION_M, costmap
@@ -300,9 +329,16 @@ class PlannerDriver(Driver):
                 trajectories = dict(cost_map.trajectories)
                 trajectories.update({a: (traj,) for a, traj in timed.items()})
                 cost_map = dataclasses.replace(cost_map, trajectories=trajectories)
-            result = plan(
-                scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map, planner=self.planner
-            )
+            changes = False
+            if keep_route is None:
+                result = plan(
+                    scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map,
+                    planner=self.planner,
+                )  # fmt: skip
+            else:
+                result, changes = self.planner.plan_lane_change(
+                    scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map
+                )
         except (SceneError, MapError) as exc:  # this scene or route: recorded, the SDV brakes
             elapsed = time.perf_counter() - started
             return None, CycleRecord(time_s, "error", False, True, None, elapsed, str(exc)[:300])
@@ -313,6 +349,10 @@ class PlannerDriver(Driver):
         )
         status = result.status.name
         reason = result.fallback_reason or ""
+        if keep_route is not None and not changes:
+            reason = "lane change deferred: keeps its lane for a gap" + (
+                "; " + reason if reason else ""
+            )
         if result.violations:
             shown = ", ".join(result.violations)
             reason = (reason + "; " if reason else "") + "violations: " + shown

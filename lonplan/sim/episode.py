@@ -19,7 +19,9 @@ Timeline of episode ``i`` (all at SUMO's 0.1 s step):
    scene is built from the buffer and the SDV's route lanes from its SUMO route, the driver
    plans, and at every 0.1 s step the SDV is moved to the plan's pose 0.1 s later
    (:meth:`SumoWorld.move_sdv`). Time stands still while the driver plans: the planner's
-   wall time is measured and reported, not simulated.
+   wall time is measured and reported, not simulated. Where the route lanes change lanes
+   at once, the driver also gets the chain that keeps the SDV's lane (it may wait there
+   for a gap: :meth:`lonplan.planning.Planner.plan_lane_change`).
 
 Every step records the SDV's state, its progress along its route (projection on the whole
 remaining route's lane chain, searched near the previous one), the collision and near-miss
@@ -58,7 +60,7 @@ from lonplan.sim.drivers import (
     braking_motion,
     make_driver,
 )
-from lonplan.sim.routes import LaneChain, project_on_polyline
+from lonplan.sim.routes import LaneChain, edge_of, project_on_polyline
 from lonplan.sim.safety import (
     CollisionEvent,
     DrivableArea,
@@ -463,6 +465,14 @@ class _NearMisses:
         self.min_ttc_s.append(float(ttc_s.min()) if len(ttc_s) else np.inf)
 
 
+def _changes_lanes(route: LaneChain, lane_id: str) -> bool:
+    """Whether ``route`` leaves the SDV's (normal) lane for another lane of its edge now."""
+    if lane_id.startswith(":"):
+        return False
+    edge = edge_of(lane_id)
+    return any(edge_of(lid) == edge for lid in route.lane_ids) and lane_id not in route.lane_ids
+
+
 def _actor_chains(world: SumoWorld, snap: Snapshot, horizon_s: float) -> list[LaneChain | None]:
     """Each other actor's route lane chain, long enough for the TTC horizon.
 
@@ -530,11 +540,15 @@ def _drive(
             float(snap.speed_mps[0]),
         )
         if k % config.plan_every_steps == 0 and k < config.num_steps:
-            route = world.lane_chain(
-                sdv_id, snap.lane_ids[0], int(snap.route_index[0]), config.route_lookahead_m
-            )
+            lane, route_index = snap.lane_ids[0], int(snap.route_index[0])
+            route = world.lane_chain(sdv_id, lane, route_index, config.route_lookahead_m)
+            keep = None
+            if _changes_lanes(route, lane):
+                keep = world.lane_chain(
+                    sdv_id, lane, route_index, config.route_lookahead_m, keep_lane=True
+                )
             scene = history.scene(episode_id, world.lane_map, kinds, config.scene_radius_m)
-            planned, record = driver.plan(scene, route, world, now, config.horizon_s)
+            planned, record = driver.plan(scene, route, world, now, config.horizon_s, keep)
             if driver.controls and planned is None:
                 planned = braking_motion(center, heading, speed, config.horizon_s)
             motion, motion_t0 = planned, snap.time_s

@@ -137,6 +137,7 @@ class RouteLanes:
         lane_id: str,
         max_length_m: float = float("inf"),
         back_m: float = 15.0,
+        keep_lane: bool = False,
     ) -> LaneChain:
         """The lane chain of a vehicle on its route, from its current lane on.
 
@@ -148,11 +149,14 @@ class RouteLanes:
             max_length_m: stop adding edges once the chain is this long.
             back_m: the chain starts this far behind the current lane's start (or less,
                 where the route has no lane there).
+            keep_lane: start on the current lane even where another lane of its edge
+                reaches further (no lane change now): the chain then ends where the current
+                lane leaves the route.
 
         Returns:
             The chain; at least the current lane where it is in the map, else empty.
         """
-        forward = self._forward(route_edges, route_index, lane_id, max_length_m)
+        forward = self._forward(route_edges, route_index, lane_id, max_length_m, keep_lane)
         if not forward:
             return _make_chain(self.lane_map, ())
         behind = self._behind(forward[0], route_edges, route_index, back_m)
@@ -201,7 +205,12 @@ class RouteLanes:
         return False
 
     def _forward(
-        self, route_edges: Sequence[str], route_index: int, lane_id: str, max_length_m: float
+        self,
+        route_edges: Sequence[str],
+        route_index: int,
+        lane_id: str,
+        max_length_m: float,
+        keep_lane: bool,
     ) -> tuple[str, ...]:
         edges = list(route_edges[max(route_index, 0) :])
         if lane_id not in self.lane_map.lanes:
@@ -231,7 +240,7 @@ class RouteLanes:
             if not reach[0]:
                 return (lane_id,)
             furthest = max(reach[0].values())
-            if reach[0].get(lane_id) == furthest:
+            if reach[0].get(lane_id) == furthest or (keep_lane and lane_id in reach[0]):
                 start = lane_id
             else:  # change lanes at once to one that leads as far as any
                 idx = lane_index_of(lane_id)

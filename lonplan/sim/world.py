@@ -332,15 +332,22 @@ class SumoWorld:
         return self._route_cache[vehicle_id]
 
     def lane_chain(
-        self, vehicle_id: str, lane_id: str, route_index: int, max_length_m: float
+        self,
+        vehicle_id: str,
+        lane_id: str,
+        route_index: int,
+        max_length_m: float,
+        keep_lane: bool = False,
     ) -> LaneChain:
         """The lane chain of a vehicle's route from its lane, ``max_length_m`` long at least.
 
         Only lanes of its class are used: a car's chain never runs along a bike lane.
+        ``keep_lane``: see :meth:`RouteLanes.chain`.
         """
         vtype = self.types.get(base_type_id(self.api.vehicle.getTypeID(vehicle_id)))
         routes = self._class_routes.get(vtype.vclass if vtype else "", self.routes)
-        return routes.chain(self.route_of(vehicle_id), route_index, lane_id, max_length_m)
+        route = self.route_of(vehicle_id)
+        return routes.chain(route, route_index, lane_id, max_length_m, keep_lane=keep_lane)
 
     # --- reading ------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:

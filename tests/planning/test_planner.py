@@ -471,3 +471,37 @@ def test_consecutive_cycles_continue_the_path_curvature():
     assert abs(fresh.path.kappa[0] - first.path.kappa[near]) > abs(
         second.path.kappa[0] - first.path.kappa[near]
     )
+
+
+@pytest.mark.parametrize("behind_m, v", [(2.0, 11.0), (8.0, 20.0)], ids=["alongside", "closing"])
+def test_a_lane_change_into_a_car_on_the_target_lane_waits_on_the_own_lane(behind_m, v):
+    # The route goes on from lane L only (a lane change now); a car comes up L beside the
+    # ego. Changing now needs the relaxed speed QP (it breaks the car's hard bounds);
+    # keeping lane R, which ends at x = 100 m (a stop fence there), needs no fallback.
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    car = moving("car", EGO_X - behind_m, 3.6, v)
+    sc = scene(road(100.0), ego, [car])
+    movers = [timed(car)]
+    cm = cost_map(sc, {"car": movers}, movers)
+    alone = Planner().plan(sc, route_lanes=("L",), cost_map=cm)
+    assert alone.status is PlanStatus.RELAXED and alone.violations
+    result, changes = Planner().plan_lane_change(sc, None, ("L",), ("R",), cm)
+    assert not changes
+    assert result.status is PlanStatus.OPTIMAL and not result.violations
+    assert_sane(result)
+    tr = result.trajectory
+    assert np.abs(tr.xy_m[:, 1]).max() < 0.3  # stays on R
+    assert tr.xy_m[-1, 0] + ego.length_m / 2 <= 100.0  # short of R's end
+
+
+def test_a_lane_change_with_a_gap_on_the_target_lane_is_taken_at_once():
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    car = moving("car", EGO_X - 40.0, 3.6, 12.0)  # far behind: the ego fits in front
+    sc = scene(road(100.0), ego, [car])
+    movers = [timed(car)]
+    cm = cost_map(sc, {"car": movers}, movers)
+    planner = Planner()
+    result, changes = planner.plan_lane_change(sc, None, ("L",), ("R",), cm)
+    assert changes and result.status is PlanStatus.OPTIMAL and not result.violations
+    assert abs(result.trajectory.xy_m[-1, 1] - 3.6) < 0.1
+    assert planner.previous is result

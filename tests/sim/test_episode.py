@@ -134,3 +134,15 @@ def test_route_progress_arrives_at_the_route_end():
     assert progress.update(np.array([10.0, 0.0])) == pytest.approx(15.0)  # never decreases
     progress.update(np.array([29.5, 0.0]))
     assert progress.arrived
+
+
+def test_a_lane_change_is_due_where_the_route_leaves_the_lane_on_its_edge():
+    from lonplan.sim.episode import _changes_lanes
+    from lonplan.sim.routes import LaneChain
+
+    none = np.zeros(0)
+    chain = LaneChain(("B_1", ":K_1_0", "D_0"), np.zeros((0, 2)), none, none.astype(np.int64))
+    assert _changes_lanes(chain, "B_0")
+    assert not _changes_lanes(chain, "B_1")  # on the lane that leads on
+    assert not _changes_lanes(chain, ":K_0_0")  # inside a junction: no lane change there
+    assert not _changes_lanes(chain, "X_0")  # an edge the chain does not hold

@@ -160,3 +160,8 @@ def test_the_chain_goes_on_through_a_turn_before_a_lane_change_it_cannot_make():
     # on B's right lane, the chain changes to the left one at once and goes on to D
     on_b = routes.chain(["A", "B", "D"], 1, "B_0", back_m=0.0)
     assert on_b.lane_ids == ("B_1", ":K_1_0", "D_0")
+    # keeping the lane (waiting for a gap): the chain ends where B_0 leaves the route
+    kept = routes.chain(["A", "B", "D"], 1, "B_0", back_m=0.0, keep_lane=True)
+    assert kept.lane_ids == ("B_0",)
+    on_b1 = routes.chain(["A", "B", "D"], 1, "B_1", back_m=0.0, keep_lane=True)
+    assert on_b1.lane_ids == on_b.lane_ids  # already on the lane that leads on
