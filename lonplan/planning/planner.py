@@ -314,7 +314,8 @@ class Planner:
             The plan, and whether it changes lanes.
 
         Raises:
-            SceneError, MapError: as :meth:`plan`, for either route.
+            SceneError, MapError: as :meth:`plan`, for ``change_lanes`` (where only
+                ``keep_lanes`` fails, the lane change is taken).
         """
         before = (self.previous, self._path_warm)
         change = self.plan(scene, t_index, route_lanes=change_lanes, cost_map=cost_map)
@@ -322,9 +323,13 @@ class Planner:
             return change, True
         after_change = (self.previous, self._path_warm)
         self.previous, self._path_warm = before
-        keep = self.plan(
-            scene, t_index, route_lanes=keep_lanes, cost_map=cost_map, stop_at_route_end=True
-        )
+        try:
+            keep = self.plan(
+                scene, t_index, route_lanes=keep_lanes, cost_map=cost_map, stop_at_route_end=True
+            )
+        except (SceneError, MapError):  # the own lane cannot be planned on: change lanes
+            self.previous, self._path_warm = after_change
+            return change, True
         keeps = (keep.status.rank, len(keep.violations)) < (
             change.status.rank,
             len(change.violations),

@@ -505,3 +505,13 @@ def test_a_lane_change_with_a_gap_on_the_target_lane_is_taken_at_once():
     assert changes and result.status is PlanStatus.OPTIMAL and not result.violations
     assert abs(result.trajectory.xy_m[-1, 1] - 3.6) < 0.1
     assert planner.previous is result
+
+
+def test_a_lane_change_is_taken_where_the_own_lane_cannot_be_planned_on():
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    car = moving("car", EGO_X - 2.0, 3.6, 11.0)
+    sc = scene(road(100.0), ego, [car])
+    movers = [timed(car)]
+    cm = cost_map(sc, {"car": movers}, movers)
+    result, changes = Planner().plan_lane_change(sc, None, ("L",), ("nowhere",), cm)
+    assert changes and result.status is PlanStatus.RELAXED  # the change, its fallback shown
