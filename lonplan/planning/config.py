@@ -356,6 +356,10 @@ class PlanConfig:
         path_iterations_per_cycle: ADMM iterations that one cycle's path QPs may use
             together: each solve is capped at what is left, and the relinearizations stop
             when it is spent (the last accepted solution stays).
+        lane_change_wait_m / lane_change_gain_m: a lane change whose plan covers less than
+            ``lane_change_wait_m`` over the horizon waits for a gap; the ego's own lane is
+            then planned too, and kept while its plan needs no fallback and covers at least
+            ``lane_change_gain_m`` more (:meth:`~lonplan.planning.Planner.plan_lane_change`).
         qp_iterations_per_cycle: ADMM iterations of all of a cycle's QPs: the speed QPs
             (each at most ``speed_solver.max_iter``) get what the path QPs left, and the
             fallback chain goes on to the previous plan when it is spent. Both QPs have
@@ -374,9 +378,16 @@ class PlanConfig:
     stop_at_route_end: bool = False
     path_iterations_per_cycle: int = 200
     qp_iterations_per_cycle: int = 600
+    lane_change_wait_m: float = 20.0
+    lane_change_gain_m: float = 10.0
 
     def __post_init__(self) -> None:
-        _non_negative("PlanConfig", previous_plan_max_age_s=self.previous_plan_max_age_s)
+        _non_negative(
+            "PlanConfig",
+            previous_plan_max_age_s=self.previous_plan_max_age_s,
+            lane_change_wait_m=self.lane_change_wait_m,
+            lane_change_gain_m=self.lane_change_gain_m,
+        )
         _require(
             0 < self.path_iterations_per_cycle < self.qp_iterations_per_cycle,
             "PlanConfig: need 0 < path_iterations_per_cycle "

@@ -55,8 +55,8 @@ pass ``planner=`` to hold your own (one per ego and episode).
 
 Where a route changes lanes at once (the closed loop's route lanes start on another lane
 of the ego's edge), :meth:`Planner.plan_lane_change` is the gap acceptance: the lane change
-is taken where its plan needs no fallback, else where keeping the lane does not plan
-better.
+is taken where its plan needs no fallback and does not wait, else where keeping the lane
+does not plan better (needs no fallback and goes further, or falls back less).
 
 Shapes: n path knots, T speed steps.
 """
@@ -208,6 +208,8 @@ class Planner:
         self.previous: PlanResult | None = None
         # The last accepted path QP solution, its reference line's lanes and first knot.
         self._path_warm: tuple[QPResult, tuple[str, ...], float] | None = None
+        # The plan of the last cycle that kept its lane for a gap (plan_lane_change).
+        self._lane_kept: PlanResult | None = None
         self._route_lanes_cache: tuple[Scene | None, dict[int, set[str]]] = (None, {})
         self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
 
@@ -215,6 +217,7 @@ class Planner:
         """Forget the previous plan (a new episode); the workspaces are kept."""
         self.previous = None
         self._path_warm = None
+        self._lane_kept = None
 
     def reference_line(self, lane_map: LaneMap, route: Sequence[str]) -> ReferenceLine:
         """The reference line of a route (cached per map and route)."""
@@ -301,14 +304,27 @@ class Planner:
         """A cycle where the route needs a lane change now: change lanes, or wait for a gap.
 
         The plan on ``change_lanes`` (the route from the target lane on) is taken where it
-        is OPTIMAL or OPTIMAL_INACCURATE with no violations. Else the cycle is planned again
-        on ``keep_lanes`` (the ego's own lane, with a stop fence where that lane leaves
-        the route), and the better of the two plans is taken: the lower status rank, then
-        fewer violations; the lane change on a tie. This is a gap acceptance read from the
-        planner's own predictions: a lane change into a car that the speed QP cannot yield
-        to (the car comes up the target lane alongside) waits, on the ego's lane, up to its
-        end. The second plan starts from the same previous plan as the first, and the
-        returned solve times are both plans' sums (what the cycle cost).
+        is OPTIMAL or OPTIMAL_INACCURATE with no violations (it is *acceptable*) and covers
+        at least ``config.lane_change_wait_m`` over the horizon. Else the cycle is planned
+        again on ``keep_lanes`` (the ego's own lane, with a stop fence where that lane
+        leaves the route):
+
+        - an acceptable lane change that waits (a car comes up the target lane from
+          behind, and the ego stands until it has passed) gives way to keeping the lane
+          where that plan is acceptable and covers at least ``config.lane_change_gain_m``
+          more: the ego drives on along its lane and waits for the gap nearer its end, as a
+          driver does, not where the lane change first became due;
+        - a lane change that needs a fallback gives way to keeping the lane where that
+          plans better: the lower status rank, then fewer violations; the lane change on a
+          tie. A lane change into a car that the speed QP cannot yield to (the car comes up
+          the target lane alongside) waits, on the ego's lane, up to its end.
+
+        Once the lane is kept, the next cycle compares both plans again even where the lane
+        change covers more than ``lane_change_wait_m``: a lane change that has started to
+        move would otherwise win one cycle and lose the next. This is a gap acceptance read
+        from the planner's own predictions. The second plan starts from the same previous
+        plan as the first, and the returned solve times are both plans' sums (what the
+        cycle cost).
 
         Returns:
             The plan, and whether it changes lanes.
@@ -317,9 +333,13 @@ class Planner:
             SceneError, MapError: as :meth:`plan`, for ``change_lanes`` (where only
                 ``keep_lanes`` fails, the lane change is taken).
         """
+        cfg = self.config
+        deferring = self.previous is not None and self.previous is self._lane_kept
         before = (self.previous, self._path_warm)
         change = self.plan(scene, t_index, route_lanes=change_lanes, cost_map=cost_map)
-        if change.status.rank <= PlanStatus.OPTIMAL_INACCURATE.rank and not change.violations:
+        change_ok = _acceptable(change)
+        covers = float(change.trajectory.s_m[-1])
+        if change_ok and covers >= cfg.lane_change_wait_m and not deferring:
             return change, True
         after_change = (self.previous, self._path_warm)
         self.previous, self._path_warm = before
@@ -330,10 +350,15 @@ class Planner:
         except (SceneError, MapError):  # the own lane cannot be planned on: change lanes
             self.previous, self._path_warm = after_change
             return change, True
-        keeps = (keep.status.rank, len(keep.violations)) < (
-            change.status.rank,
-            len(change.violations),
-        )
+        if change_ok:
+            keeps = _acceptable(keep) and (
+                float(keep.trajectory.s_m[-1]) >= covers + cfg.lane_change_gain_m
+            )
+        else:
+            keeps = (keep.status.rank, len(keep.violations)) < (
+                change.status.rank,
+                len(change.violations),
+            )
         chosen = keep if keeps else change
         if not keeps:
             self.previous, self._path_warm = after_change
@@ -344,6 +369,7 @@ class Planner:
         )  # fmt: skip
         chosen = dataclasses.replace(chosen, solve_time_s=times)
         self.previous = chosen
+        self._lane_kept = chosen if keeps else None
         return chosen, not keeps
 
     def _cycle(
@@ -1112,6 +1138,11 @@ def _violations(
         i = int(np.argmax((lo | hi) & reached))
         out.append(f"path leaves its hard lateral bounds {path.arc_m[i]:.1f} m ahead")
     return out
+
+
+def _acceptable(result: PlanResult) -> bool:
+    """A plan without a fallback: OPTIMAL or OPTIMAL_INACCURATE, with no violations."""
+    return result.status.rank <= PlanStatus.OPTIMAL_INACCURATE.rank and not result.violations
 
 
 def _with_total(result: PlanResult, total_s: float) -> PlanResult:

@@ -507,6 +507,46 @@ def test_a_lane_change_with_a_gap_on_the_target_lane_is_taken_at_once():
     assert planner.previous is result
 
 
+def _platoon_on_the_target_lane(road_m: float, shift_m: float = 0.0):
+    # The ego at rest on R; three cars come up L from behind at 12 m/s, 24 m apart.
+    ego = moving("ego", EGO_X, 0.0, 0.0)
+    cars = [moving(f"c{i}", x + shift_m, 3.6, 12.0) for i, x in enumerate((12.0, -12.0, -36.0))]
+    sc = scene(road(road_m), ego, cars)
+    movers = [timed(c) for c in cars]
+    return sc, cost_map(sc, {c.actor_id: [c] for c in movers}, movers)
+
+
+def test_a_lane_change_that_waits_for_a_gap_drives_on_along_the_own_lane_first():
+    sc, cm = _platoon_on_the_target_lane(150.0)
+    alone = Planner().plan(sc, route_lanes=("L",), cost_map=cm)
+    # Changing now is acceptable, but the ego stands until the cars have passed.
+    assert not alone.violations and alone.trajectory.s_m[-1] < PLAN_DEFAULT.lane_change_wait_m
+    result, changes = Planner().plan_lane_change(sc, None, ("L",), ("R",), cm)
+    assert not changes and result.status is PlanStatus.OPTIMAL and not result.violations
+    tr = result.trajectory
+    assert np.abs(tr.xy_m[:, 1]).max() < 0.3  # on R
+    assert tr.s_m[-1] >= alone.trajectory.s_m[-1] + PLAN_DEFAULT.lane_change_gain_m
+    # Near R's end, keeping it gains too little: the ego waits for the gap where it is.
+    sc, cm = _platoon_on_the_target_lane(40.0)
+    _, changes = Planner().plan_lane_change(sc, None, ("L",), ("R",), cm)
+    assert changes
+
+
+def test_a_kept_lane_stays_kept_while_it_goes_further_than_the_lane_change():
+    # 12 m later the lane change would no longer wait (it covers more than
+    # lane_change_wait_m): a fresh planner changes, one that kept its lane a cycle ago
+    # compares again and keeps it, since R still goes lane_change_gain_m further.
+    later, cm_later = _platoon_on_the_target_lane(150.0, shift_m=12.0)
+    assert Planner().plan_lane_change(later, None, ("L",), ("R",), cm_later)[1]
+    planner = Planner()
+    sc, cm = _platoon_on_the_target_lane(150.0)
+    assert not planner.plan_lane_change(sc, None, ("L",), ("R",), cm)[1]
+    assert not planner.plan_lane_change(later, None, ("L",), ("R",), cm_later)[1]
+    # Once the target lane is clear, the lane change goes as far: it is taken.
+    clear = scene(road(150.0), moving("ego", EGO_X, 0.0, 0.0))
+    assert planner.plan_lane_change(clear, None, ("L",), ("R",), cost_map(clear, {}, ()))[1]
+
+
 def test_a_lane_change_is_taken_where_the_own_lane_cannot_be_planned_on():
     ego = moving("ego", EGO_X, 0.0, EGO_V)
     car = moving("car", EGO_X - 2.0, 3.6, 11.0)

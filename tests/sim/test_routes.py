@@ -165,3 +165,39 @@ def test_the_chain_goes_on_through_a_turn_before_a_lane_change_it_cannot_make():
     assert kept.lane_ids == ("B_0",)
     on_b1 = routes.chain(["A", "B", "D"], 1, "B_1", back_m=0.0, keep_lane=True)
     assert on_b1.lane_ids == on_b.lane_ids  # already on the lane that leads on
+
+
+def test_on_a_multi_lane_internal_edge_the_chain_changes_back_to_the_lane_that_leads_on():
+    # Episode 29's split node: A's two lanes run through the internal edge :S_0 (lanes side
+    # by side) onto B; only B_0 goes on to C. An SDV that drifted onto :S_0_1 (nudging past
+    # a car) changes back to :S_0_0 at once, not 8 m later on B's short lane.
+    from lonplan.map import LaneMap
+    from tests.synthetic import lane_from_centerline, straight
+
+    def lane(lid, y, x0, x1, succ, internal=False):
+        return lane_from_centerline(
+            lid, straight(x0, x1, y), width_m=3.0, successors=succ, is_intersection=internal
+        )
+
+    lane_map = LaneMap(
+        [
+            lane("A_0", 0.0, 0.0, 60.0, (":S_0_0",)),
+            lane("A_1", 3.0, 0.0, 60.0, (":S_0_1",)),
+            lane(":S_0_0", 0.0, 60.0, 68.0, ("B_0",), internal=True),
+            lane(":S_0_1", 3.0, 60.0, 68.0, ("B_1",), internal=True),
+            lane("B_0", 0.0, 68.0, 77.0, (":K_0_0",)),
+            lane("B_1", 3.0, 68.0, 77.0, (":K_1_0",)),
+            lane(":K_0_0", 0.0, 77.0, 87.0, ("C_0",), internal=True),
+            lane(":K_1_0", 3.0, 77.0, 87.0, ("E_0",), internal=True),
+            lane("C_0", 0.0, 87.0, 150.0, ()),
+            lane("E_0", 3.0, 87.0, 150.0, ()),
+        ],
+        map_id="split_node",
+    )
+    routes = RouteLanes(lane_map)
+    drifted = routes.chain(["A", "B", "C"], 0, ":S_0_1", back_m=0.0)
+    assert drifted.lane_ids == (":S_0_0", "B_0", ":K_0_0", "C_0")
+    kept = routes.chain(["A", "B", "C"], 0, ":S_0_1", back_m=0.0, keep_lane=True)
+    assert kept.lane_ids == (":S_0_1", "B_1")
+    on_lane = routes.chain(["A", "B", "C"], 0, ":S_0_0", back_m=0.0)
+    assert on_lane.lane_ids == drifted.lane_ids
