@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 
 def wrap_angle(angle_rad: npt.ArrayLike) -> FloatArray:
@@ -94,3 +95,55 @@ def polyline_normals(polyline_m: FloatArray) -> FloatArray:
     """Unit left normals (L,2) of a polyline at each vertex."""
     h = tangent_heading(polyline_m)
     return np.stack([-np.sin(h), np.cos(h)], axis=1)
+
+
+def boxes_overlap(
+    center_a_m: npt.ArrayLike,
+    heading_a_rad: npt.ArrayLike,
+    length_a_m: npt.ArrayLike,
+    width_a_m: npt.ArrayLike,
+    center_b_m: npt.ArrayLike,
+    heading_b_rad: npt.ArrayLike,
+    length_b_m: npt.ArrayLike,
+    width_b_m: npt.ArrayLike,
+) -> BoolArray:
+    """Whether box a overlaps box b, broadcast over the leading shape (...).
+
+    Args:
+        center_a_m: (..., 2) centers of the first boxes.
+        heading_a_rad: (...) their headings.
+        length_a_m: (...) their lengths (scalars broadcast).
+        width_a_m: (...) their widths.
+        center_b_m: (..., 2) centers of the second boxes.
+        heading_b_rad: (...) their headings.
+        length_b_m: (...) their lengths.
+        width_b_m: (...) their widths.
+
+    Returns:
+        (...) True where the interiors intersect.
+    """
+    ca = np.asarray(center_a_m, dtype=np.float64)
+    cb = np.asarray(center_b_m, dtype=np.float64)
+    ha = np.asarray(heading_a_rad, dtype=np.float64)
+    hb = np.asarray(heading_b_rad, dtype=np.float64)
+    la, wa = 0.5 * np.asarray(length_a_m, np.float64), 0.5 * np.asarray(width_a_m, np.float64)
+    lb, wb = 0.5 * np.asarray(length_b_m, np.float64), 0.5 * np.asarray(width_b_m, np.float64)
+    d = cb - ca
+    fa = np.stack([np.cos(ha), np.sin(ha)], axis=-1)
+    fb = np.stack([np.cos(hb), np.sin(hb)], axis=-1)
+    # Edge normals of a: fa and its left normal; of b: fb and its left normal. In a's frame
+    # the relative rotation has cosine c and sine s; |projections| follow from them.
+    c = np.sum(fa * fb, axis=-1)
+    s = fa[..., 0] * fb[..., 1] - fa[..., 1] * fb[..., 0]
+    ac, as_ = np.abs(c), np.abs(s)
+    d_fa = d[..., 0] * fa[..., 0] + d[..., 1] * fa[..., 1]
+    d_la = -d[..., 0] * fa[..., 1] + d[..., 1] * fa[..., 0]
+    d_fb = d[..., 0] * fb[..., 0] + d[..., 1] * fb[..., 1]
+    d_lb = -d[..., 0] * fb[..., 1] + d[..., 1] * fb[..., 0]
+    separated = (
+        (np.abs(d_fa) >= la + lb * ac + wb * as_)
+        | (np.abs(d_la) >= wa + lb * as_ + wb * ac)
+        | (np.abs(d_fb) >= lb + la * ac + wa * as_)
+        | (np.abs(d_lb) >= wb + la * as_ + wa * ac)
+    )
+    return np.asarray(~separated)

@@ -23,6 +23,12 @@ half the ego's length plus the margin of its s-range. The rule:
   knots. The reference pull there targets a further ``extra_clearance_m`` from the obstacle
   where the corridor has it.
 
+The Frenet boxes are exact on a straight reference; where it turns sharply (a junction's
+internal lane can bend at a radius of a few metres), the ego's box swings out beyond its
+center's offset. :func:`first_contact` is the check in the world frame: the ego's box at
+each knot of the planned path against the actors' boxes; the planner puts a stop fence
+before the first contact (Decision.STOP).
+
 Shapes: n knots, A actors.
 """
 
@@ -32,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lonplan.geometry import FloatArray, box_corners
+from lonplan.geometry import FloatArray, box_corners, boxes_overlap
 from lonplan.planning.config import PathQPConfig
 from lonplan.planning.reference_line import ReferenceLine
 from lonplan.planning.result import Decision
@@ -173,3 +179,51 @@ def lateral_bounds(
             decisions[actor.actor_id] = Decision.NUDGE_LEFT
     l_ref = np.clip(l_ref, lower, upper)
     return LateralBounds(lower, upper, l_ref, decisions, fences)
+
+
+def first_contact(
+    path_xy_m: FloatArray,
+    path_heading_rad: FloatArray,
+    path_arc_m: FloatArray,
+    ego_length_m: float,
+    ego_width_m: float,
+    actors: list[StaticActor],
+    margin_m: float,
+) -> tuple[float, str] | None:
+    """Where the ego's box on a path first overlaps a static actor's box.
+
+    Args:
+        path_xy_m: (n,2) the ego's positions along the path.
+        path_heading_rad: (n,) its headings there.
+        path_arc_m: (n,) their arc length from the ego.
+        ego_length_m: the ego's length; its box is grown by ``margin_m`` on every side.
+        ego_width_m: the ego's width.
+        actors: the static actors.
+        margin_m: clearance counted as contact.
+
+    Returns:
+        (arc, actor id) of the first pose that overlaps, or None. Actors the ego's box
+        overlaps already at the first pose are left out: the plan cannot change that.
+    """
+    if not actors or len(path_arc_m) < 2:
+        return None
+    centers = np.array([a.xy_m for a in actors])  # (A,2)
+    headings = np.array([a.heading_rad for a in actors])
+    lengths = np.array([a.length_m for a in actors])
+    widths = np.array([a.width_m for a in actors])
+    hits = boxes_overlap(
+        path_xy_m[:, None],
+        path_heading_rad[:, None],
+        ego_length_m + 2.0 * margin_m,
+        ego_width_m + 2.0 * margin_m,
+        centers[None],
+        headings[None],
+        lengths[None],
+        widths[None],
+    )  # (n,A)
+    hits[:, hits[0]] = False
+    knots = np.flatnonzero(hits.any(axis=1))
+    if not len(knots):
+        return None
+    k = int(knots[0])
+    return float(path_arc_m[k]), actors[int(np.argmax(hits[k]))].actor_id

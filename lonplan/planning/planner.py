@@ -18,8 +18,11 @@ A cycle (:meth:`Planner.plan`):
 3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``) are
    projected on the path as ST footprints, decided (yield / overtake, see
    :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
-   blocking static actors; the speed QP: v_ref = min(cruise, lane limit, sqrt(a_lat_comfort
-   / |kappa|), yaw_rate_comfort / |kappa|, sqrt(yaw_accel_comfort / |dkappa/ds|)),
+   blocking static actors and before the first knot where the ego's box on the path
+   touches one (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not
+   hold the box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
+   lane limit, sqrt(a_lat_comfort / |kappa|), yaw_rate_comfort / |kappa|,
+   sqrt(yaw_accel_comfort / |dkappa/ds|)),
    lowered ahead of lower values at ``v_ref_decel_mps2`` and never below braking at
    ``v_ref_brake_mps2`` from the ego's speed; braking past ``a_comfort_min`` is a penalized
    slack; hard cap sqrt(a_lat_max / |kappa|), never below what the hardest braking
@@ -77,7 +80,7 @@ from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
 from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, VehicleLimits
 from lonplan.planning.fallback import comfortable_stop, shifted_profile
-from lonplan.planning.obstacles import LateralBounds, StaticActor, lateral_bounds
+from lonplan.planning.obstacles import LateralBounds, StaticActor, first_contact, lateral_bounds
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
 from lonplan.planning.reference_line import ReferenceLine, route_from_log
 from lonplan.planning.result import (
@@ -112,6 +115,7 @@ _PREVIOUS_SPEED_TOL_MPS = 1.0
 _CAP_WINDOW_M = 2.0
 _FALLBACK_SWERVE_M = 1.0  # largest lateral excursion of the path fallback's heading term
 _REFERENCE_CACHE = 8
+_CONTACT_MARGIN_M = 0.1  # the world-frame check's clearance to a static actor's box
 
 
 @dataclass(frozen=True)
@@ -415,6 +419,16 @@ class Planner:
             fence_arcs.append(float(np.interp(lateral_stop_s, knots, path.arc_m)))
         if stop_at_end and ref.route_end_s_m < knots[-1]:
             fence_arcs.append(float(np.interp(ref.route_end_s_m, knots, path.arc_m)))
+        # The Frenet bounds are exact on a straight reference only: where the path bends
+        # sharply, its boxes may still touch a static actor. A fence stops before that.
+        contact = first_contact(
+            path.xy_m, path.heading_rad, path.arc_m, ego.length_m, ego.width_m, statics,
+            _CONTACT_MARGIN_M,
+        )  # fmt: skip
+        if contact is not None:
+            contact_arc, contact_id = contact
+            fence_arcs.append(contact_arc + ego.length_m / 2)  # the ego's center stops short
+            decisions[contact_id] = Decision.STOP
         stop_line = min(fence_arcs, default=math.inf) - ego.length_m / 2 - cfg.speed.stop_gap_m
         fences = np.full(len(times), stop_line)
         path_end = float(path.arc_m[-1]) - 0.5

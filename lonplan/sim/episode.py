@@ -25,8 +25,10 @@ Timeline of episode ``i`` (all at SUMO's 0.1 s step):
 
 Every step records the SDV's state, its progress along its route (projection on the whole
 remaining route's lane chain, searched near the previous one), the collision and near-miss
-checks of :mod:`lonplan.sim.safety`, and whether it is on the drivable area. The episode
-ends early when the SDV reaches the end of its route (SUMO removes it).
+checks of :mod:`lonplan.sim.safety`, and whether it is on the drivable area. Contacts that
+the driver did not make are not collisions: one at the handover, and one with an actor that
+appears in contact (:func:`_collision_events`). The episode ends early when the SDV
+reaches the end of its route (SUMO removes it).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import shutil
 import tempfile
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,7 +48,7 @@ import numpy as np
 from lonplan.datagen.networks import check_network, network_for_scene
 from lonplan.datagen.traffic import STEP_S
 from lonplan.errors import ConfigError, MapWarning, SimulationError
-from lonplan.geometry import FloatArray
+from lonplan.geometry import BoolArray, FloatArray
 from lonplan.io.sumo_net import read_sumo_net
 from lonplan.map.lane_map import LaneMap
 from lonplan.scene import ActorKind
@@ -471,6 +473,20 @@ def _changes_lanes(route: LaneChain, lane_id: str) -> bool:
     return any(edge_of(lid) == edge for lid in route.lane_ids) and lane_id not in route.lane_ids
 
 
+def _collision_events(
+    ids: Sequence[str], hits: BoolArray, touching: set[str], seen: set[str]
+) -> list[int]:
+    """Indices of this step's contacts (``hits``, (A,)) that are collision events.
+
+    A contact is an event at its first step (not with an actor in ``touching``, the step
+    before's contacts) and where the actor was there the step before (in ``seen``): one at
+    the handover is SUMO's driving, and an actor that appears in contact was put there by
+    SUMO (inserted or teleported onto its lane, which near a junction may overlap the
+    SDV's lane of another edge: SUMO's insertion does not check the moved SDV there).
+    """
+    return [j for j in map(int, np.flatnonzero(hits)) if ids[j] not in touching and ids[j] in seen]
+
+
 def _actor_chains(world: SumoWorld, snap: Snapshot, horizon_s: float) -> list[LaneChain | None]:
     """Each other actor's route lane chain, long enough for the TTC horizon.
 
@@ -520,6 +536,7 @@ def _drive(
     cycles: list[CycleRecord] = []
     collisions: list[CollisionEvent] = []
     touching: set[str] = set()
+    seen: set[str] = set()  # the other actors of the step before (none before the handover)
     motion: PlannedMotion | None = None
     motion_t0 = t0
     route: LaneChain | None = None
@@ -559,13 +576,8 @@ def _drive(
         corners = sdv_corners(center, heading, length, width)
         on = bool(drivable.contains(corners).all())
         ids = snap.ids[1:]
-        if k == 0:
-            # A contact at the handover is SUMO's driving, not the driver's: not counted.
-            touching = {ids[j] for j in np.flatnonzero(hits)}
-        for j in np.flatnonzero(hits):
+        for j in _collision_events(ids, hits, touching, seen):
             vid = ids[j]
-            if vid in touching:
-                continue
             behind = bool(is_behind_rear_axle(center, heading, length, oc[j : j + 1])[0])
             front = bool(
                 front_bumper_touches(center, heading, length, width, oc[j], oh[j], ol[j], ow[j])
@@ -581,6 +593,7 @@ def _drive(
                 CollisionEvent(now, vid, kind, fault, speed, float(snap.speed_mps[j + 1]))
             )
         touching = {ids[j] for j in np.flatnonzero(hits)}
+        seen = set(ids)
         ttc = sdv_ttc(
             route, center, heading, speed, length, width,
             oc, oh, snap.velocity_mps[others], ol, ow, config.ttc_horizon_s,

@@ -7,7 +7,8 @@ import pytest
 import shapely
 
 from lonplan.errors import ConfigError, MapError, SceneError
-from lonplan.geometry import box_corners
+from lonplan.geometry import box_corners, boxes_overlap
+from lonplan.map import LaneMap
 from lonplan.planning import (
     PLAN_DEFAULT,
     Decision,
@@ -505,6 +506,54 @@ def test_a_lane_change_with_a_gap_on_the_target_lane_is_taken_at_once():
     assert changes and result.status is PlanStatus.OPTIMAL and not result.violations
     assert abs(result.trajectory.xy_m[-1, 1] - 3.6) < 0.1
     assert planner.previous is result
+
+
+def _sharp_left_turn(radius_m: float = 3.0) -> LaneMap:
+    """Lane R: straight along x to x = 30, a left turn of ``radius_m``, then straight up."""
+    from tests.synthetic import lane_from_centerline
+
+    th = np.linspace(-np.pi / 2, 0.0, 12)[1:-1]
+    bend = np.c_[30.0 + radius_m * np.cos(th), radius_m + radius_m * np.sin(th)]
+    before = np.c_[np.arange(0.0, 30.1, 2.0), np.zeros(16)]
+    after = np.c_[np.full(15, 30.0 + radius_m), radius_m + np.arange(0.0, 29.0, 2.0)]
+    return LaneMap([lane_from_centerline("R", np.vstack([before, bend, after]))], map_id="bend")
+
+
+def test_a_static_actor_that_the_box_swings_into_on_a_sharp_bend_stops_the_ego():
+    # A cyclist stopped right of the lane where it bends at a 3 m radius (a junction's
+    # internal lane can): the Frenet bounds pass it on the left, but the ego's box, turning,
+    # swings into it. The world-frame check puts a stop fence before the contact.
+    ego = moving("ego", EGO_X, 0.0, 4.0)
+    bike = moving("bike", 31.0, -1.7, 0.0, kind=ActorKind.CYCLIST, size=(1.8, 0.7))
+    sc = scene(_sharp_left_turn(), ego, [bike])
+    result = Planner().plan(sc, route_lanes=("R",), cost_map=cost_map(sc, {}, ()))
+    assert result.decisions["bike"] is Decision.STOP
+    assert_sane(result)
+    tr = result.trajectory
+    hit = boxes_overlap(tr.xy_m, tr.heading_rad, ego.length_m, ego.width_m,
+                        bike.xy_m[-1], 0.0, bike.length_m, bike.width_m)  # fmt: skip
+    assert not hit.any()
+    from lonplan.planning.obstacles import StaticActor, first_contact
+
+    box = StaticActor("bike", ActorKind.CYCLIST, bike.xy_m[-1], 0.0, 1.8, 0.7)
+    path = result.path
+    contact = first_contact(path.xy_m, path.heading_rad, path.arc_m, 4.5, 1.9, [box], 0.1)
+    assert contact is not None  # the path does swing into it: only the speed keeps clear
+    assert tr.s_m.max() <= contact[0] - PLAN_DEFAULT.speed.stop_gap_m + 0.05
+
+
+def test_first_contact_is_the_first_pose_whose_box_overlaps():
+    from lonplan.planning.obstacles import StaticActor, first_contact
+
+    x = np.arange(0.0, 30.0, 1.0)
+    xy, heading = np.c_[x, np.zeros_like(x)], np.zeros_like(x)
+    car = StaticActor("car", ActorKind.VEHICLE, np.array([20.0, 2.5]), 0.0, 4.0, 2.0)
+    behind = StaticActor("behind", ActorKind.VEHICLE, np.array([0.5, 0.0]), 0.0, 4.0, 2.0)
+    # The ego (4.5 x 1.9) passes 2.5 m from the car's center: 0.55 m clear.
+    assert first_contact(xy, heading, x, 4.5, 1.9, [car], 0.1) is None
+    assert first_contact(xy, heading, x, 4.5, 1.9, [car], 0.6) == (16.0, "car")
+    # an actor that the first pose overlaps already is not a contact the plan can avoid
+    assert first_contact(xy, heading, x, 4.5, 1.9, [behind], 0.1) is None
 
 
 def _platoon_on_the_target_lane(road_m: float, shift_m: float = 0.0):

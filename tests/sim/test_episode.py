@@ -147,3 +147,15 @@ def test_a_lane_change_is_due_where_the_route_leaves_the_lane_on_its_edge():
     assert not _changes_lanes(chain, ":K_0_0")  # another internal edge of the junction
     assert _changes_lanes(chain, ":K_1_1")  # beside the chain's lane on its internal edge
     assert not _changes_lanes(chain, "X_0")  # an edge the chain does not hold
+
+
+def test_only_contacts_the_driver_made_are_collision_events():
+    from lonplan.sim.episode import _collision_events
+
+    ids = ("a", "b", "c")
+    hits = np.array([True, True, True])
+    # a: touching since the step before; b: new contact; c: appeared in contact (inserted)
+    assert _collision_events(ids, hits, touching={"a"}, seen={"a", "b"}) == [1]
+    # at the handover nothing was seen before: no contact there is the driver's
+    assert _collision_events(ids, hits, touching=set(), seen=set()) == []
+    assert _collision_events(ids, np.zeros(3, bool), touching=set(), seen=set(ids)) == []
