@@ -241,13 +241,8 @@ class RouteLanes:
             reach = self._reach(edges)
             if not reach[0]:
                 return (lane_id,)
-            furthest = max(reach[0].values())
-            if reach[0].get(lane_id) == furthest or (keep_lane and lane_id in reach[0]):
-                start = lane_id
-            else:  # change lanes at once to one that leads as far as any
-                idx = lane_index_of(lane_id)
-                best = [lid for lid, r in reach[0].items() if r == furthest]
-                start = min(best, key=lambda lid: (abs(lane_index_of(lid) - idx), lid))
+            keep = keep_lane and lane_id in reach[0]
+            start = lane_id if keep else _nearest_furthest(lane_id, reach[0])
         lanes = [*prefix, start]
         current, target = start, reach[0][start]
         for k in range(1, target + 1):
@@ -278,19 +273,16 @@ class RouteLanes:
             return reach.get(way[-1], -1), way
 
         own = best_way(lane_id)
-        if own is None or keep_lane:
-            return None if own is None else (lane_id, own[1])
+        if own is None:
+            return None
+        if keep_lane:
+            return lane_id, own[1]
         siblings = {
             lid: found
             for lid in self.edge_lanes(edge_of(lane_id))
             if (found := best_way(lid)) is not None
         }
-        furthest = max(r for r, _ in siblings.values())
-        if own[0] == furthest:
-            return lane_id, own[1]
-        idx = lane_index_of(lane_id)
-        best = [lid for lid, (r, _) in siblings.items() if r == furthest]
-        start = min(best, key=lambda lid: (abs(lane_index_of(lid) - idx), lid))
+        start = _nearest_furthest(lane_id, {lid: r for lid, (r, _) in siblings.items()})
         return start, siblings[start][1]
 
     def _ways_from_internal(self, lane_id: str, next_edge: str) -> list[tuple[str, ...]]:
@@ -330,6 +322,20 @@ class RouteLanes:
                 for lid in self.edge_lanes(edges[k])
             }
         return reach
+
+
+def _nearest_furthest(lane_id: str, reach: dict[str, int]) -> str:
+    """The lane to start on among those of ``reach`` (lane id -> reach).
+
+    ``lane_id`` where it reaches as far as any, else the nearest lane (by lane index, then
+    id) that does: a lane change at once.
+    """
+    furthest = max(reach.values())
+    if reach.get(lane_id) == furthest:
+        return lane_id
+    idx = lane_index_of(lane_id)
+    best = [lid for lid, r in reach.items() if r == furthest]
+    return min(best, key=lambda lid: (abs(lane_index_of(lid) - idx), lid))
 
 
 def _make_chain(lane_map: LaneMap, lane_ids: tuple[str, ...]) -> LaneChain:

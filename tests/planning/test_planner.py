@@ -18,6 +18,7 @@ from lonplan.planning import (
     PlanStatus,
     plan,
 )
+from lonplan.planning.obstacles import StaticActor, first_contact
 from lonplan.planning.qp import QPResult, QPStatus
 from lonplan.scene import ActorKind, Scene, Track
 from tests.planning.scenes import (
@@ -533,18 +534,16 @@ def test_a_static_actor_that_the_box_swings_into_on_a_sharp_bend_stops_the_ego()
     hit = boxes_overlap(tr.xy_m, tr.heading_rad, ego.length_m, ego.width_m,
                         bike.xy_m[-1], 0.0, bike.length_m, bike.width_m)  # fmt: skip
     assert not hit.any()
-    from lonplan.planning.obstacles import StaticActor, first_contact
-
     box = StaticActor("bike", ActorKind.CYCLIST, bike.xy_m[-1], 0.0, 1.8, 0.7)
     path = result.path
-    contact = first_contact(path.xy_m, path.heading_rad, path.arc_m, 4.5, 1.9, [box], 0.1)
+    contact = first_contact(
+        path.xy_m, path.heading_rad, path.arc_m, ego.length_m, ego.width_m, [box], 0.1
+    )
     assert contact is not None  # the path does swing into it: only the speed keeps clear
     assert tr.s_m.max() <= contact[0] - PLAN_DEFAULT.speed.stop_gap_m + 0.05
 
 
 def test_first_contact_is_the_first_pose_whose_box_overlaps():
-    from lonplan.planning.obstacles import StaticActor, first_contact
-
     x = np.arange(0.0, 30.0, 1.0)
     xy, heading = np.c_[x, np.zeros_like(x)], np.zeros_like(x)
     car = StaticActor("car", ActorKind.VEHICLE, np.array([20.0, 2.5]), 0.0, 4.0, 2.0)

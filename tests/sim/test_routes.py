@@ -1,6 +1,15 @@
 import numpy as np
 
+from lonplan.map import Lane, LaneMap
 from lonplan.sim.routes import RouteLanes, edge_of, lane_index_of, project_on_polyline
+from tests.synthetic import lane_from_centerline, straight
+
+
+def _lane(lid: str, y: float, x0: float, x1: float, succ: tuple[str, ...], internal=False) -> Lane:
+    """A straight 3 m lane along x at ``y`` (an internal one where ``internal``)."""
+    return lane_from_centerline(
+        lid, straight(x0, x1, y), width_m=3.0, successors=succ, is_intersection=internal
+    )
 
 
 def test_lane_id_parts():
@@ -132,24 +141,16 @@ def test_the_chain_goes_on_through_a_turn_before_a_lane_change_it_cannot_make():
     # A turns at J onto B's right lane; the route goes on from B's left lane only (a lane
     # change on B). The chain still runs through the turn to B's end: a chain cut before J
     # would hide the turn from the planner.
-    from lonplan.map import LaneMap
-    from tests.synthetic import lane_from_centerline, straight
-
-    def lane(lid, y, x0, x1, succ, internal=False):
-        return lane_from_centerline(
-            lid, straight(x0, x1, y), width_m=3.0, successors=succ, is_intersection=internal
-        )
-
     lane_map = LaneMap(
         [
-            lane("A_0", 0.0, 0.0, 50.0, (":J_0_0",)),
-            lane(":J_0_0", 0.0, 50.0, 60.0, ("B_0",), internal=True),
-            lane("B_0", 0.0, 60.0, 120.0, (":K_0_0",)),
-            lane("B_1", 3.0, 60.0, 120.0, (":K_1_0",)),
-            lane(":K_0_0", 0.0, 120.0, 130.0, ("E_0",), internal=True),
-            lane(":K_1_0", 3.0, 120.0, 130.0, ("D_0",), internal=True),
-            lane("D_0", 3.0, 130.0, 200.0, ()),
-            lane("E_0", 0.0, 130.0, 200.0, ()),
+            _lane("A_0", 0.0, 0.0, 50.0, (":J_0_0",)),
+            _lane(":J_0_0", 0.0, 50.0, 60.0, ("B_0",), internal=True),
+            _lane("B_0", 0.0, 60.0, 120.0, (":K_0_0",)),
+            _lane("B_1", 3.0, 60.0, 120.0, (":K_1_0",)),
+            _lane(":K_0_0", 0.0, 120.0, 130.0, ("E_0",), internal=True),
+            _lane(":K_1_0", 3.0, 120.0, 130.0, ("D_0",), internal=True),
+            _lane("D_0", 3.0, 130.0, 200.0, ()),
+            _lane("E_0", 0.0, 130.0, 200.0, ()),
         ],
         map_id="late_change",
     )
@@ -171,26 +172,18 @@ def test_on_a_multi_lane_internal_edge_the_chain_changes_back_to_the_lane_that_l
     # Episode 29's split node: A's two lanes run through the internal edge :S_0 (lanes side
     # by side) onto B; only B_0 goes on to C. An SDV that drifted onto :S_0_1 (nudging past
     # a car) changes back to :S_0_0 at once, not 8 m later on B's short lane.
-    from lonplan.map import LaneMap
-    from tests.synthetic import lane_from_centerline, straight
-
-    def lane(lid, y, x0, x1, succ, internal=False):
-        return lane_from_centerline(
-            lid, straight(x0, x1, y), width_m=3.0, successors=succ, is_intersection=internal
-        )
-
     lane_map = LaneMap(
         [
-            lane("A_0", 0.0, 0.0, 60.0, (":S_0_0",)),
-            lane("A_1", 3.0, 0.0, 60.0, (":S_0_1",)),
-            lane(":S_0_0", 0.0, 60.0, 68.0, ("B_0",), internal=True),
-            lane(":S_0_1", 3.0, 60.0, 68.0, ("B_1",), internal=True),
-            lane("B_0", 0.0, 68.0, 77.0, (":K_0_0",)),
-            lane("B_1", 3.0, 68.0, 77.0, (":K_1_0",)),
-            lane(":K_0_0", 0.0, 77.0, 87.0, ("C_0",), internal=True),
-            lane(":K_1_0", 3.0, 77.0, 87.0, ("E_0",), internal=True),
-            lane("C_0", 0.0, 87.0, 150.0, ()),
-            lane("E_0", 3.0, 87.0, 150.0, ()),
+            _lane("A_0", 0.0, 0.0, 60.0, (":S_0_0",)),
+            _lane("A_1", 3.0, 0.0, 60.0, (":S_0_1",)),
+            _lane(":S_0_0", 0.0, 60.0, 68.0, ("B_0",), internal=True),
+            _lane(":S_0_1", 3.0, 60.0, 68.0, ("B_1",), internal=True),
+            _lane("B_0", 0.0, 68.0, 77.0, (":K_0_0",)),
+            _lane("B_1", 3.0, 68.0, 77.0, (":K_1_0",)),
+            _lane(":K_0_0", 0.0, 77.0, 87.0, ("C_0",), internal=True),
+            _lane(":K_1_0", 3.0, 77.0, 87.0, ("E_0",), internal=True),
+            _lane("C_0", 0.0, 87.0, 150.0, ()),
+            _lane("E_0", 3.0, 87.0, 150.0, ()),
         ],
         map_id="split_node",
     )
