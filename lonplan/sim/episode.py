@@ -468,7 +468,9 @@ class _NearMisses:
 
 
 def _changes_lanes(route: LaneChain, lane_id: str) -> bool:
-    """Whether ``route`` leaves the SDV's lane for another lane of its edge now."""
+    """Whether ``route`` leaves the SDV's (normal) lane for another lane of its edge now."""
+    if lane_id.startswith(":"):
+        return False
     edge = edge_of(lane_id)
     return any(edge_of(lid) == edge for lid in route.lane_ids) and lane_id not in route.lane_ids
 

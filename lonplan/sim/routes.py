@@ -11,9 +11,10 @@ lane -> internal lanes -> next route edge), so it is a path of the lane graph:
   junction that they still pass (a turn) is in the chain.
 - The chain starts on the vehicle's lane where that lane reaches as far as any lane of its
   edge, else on the nearest (by lane index) lane that does: the planner then changes lanes
-  at once. The same holds on a junction's multi-lane internal edge (its lanes run side by
-  side): SUMO's lane of a vehicle that drifted across, nudging past a car, may be the
-  neighbouring internal lane, which does not lead on.
+  at once. Inside a junction the chain follows the vehicle's internal lane, also on a
+  multi-lane internal edge where a sibling lane leads further: a lane change there, inside
+  the node, was measured to cost progress (closed loop, every predictor); it comes on the
+  next edge instead.
 - Between two edges, a connection whose target lane keeps that reach is taken; among
   several, the one with the smallest change of lane index.
 - Only lanes of the vehicle's class are used (``kinds``; cars: vehicle lanes): SUMO's
@@ -226,12 +227,12 @@ class RouteLanes:
             # route edge through the internal lanes; no lane change is possible here.
             if len(edges) < 2:
                 return (lane_id,)
+            ways = self._ways_from_internal(lane_id, edges[1])
+            if not ways:
+                return (lane_id,)
             edges = self._within_length(edges[1:], max_length_m)
             reach = self._reach(edges)
-            here = self._internal_start(lane_id, edges[0], reach[0], keep_lane)
-            if here is None:
-                return (lane_id,)
-            lane_id, way = here
+            way = max(ways, key=lambda w: reach[0].get(w[-1], -1))  # stable: the first
             prefix = () if way == (lane_id,) else (lane_id, *way[:-1])
             start = way[-1]
             if start not in reach[0]:
@@ -252,38 +253,6 @@ class RouteLanes:
             lanes.extend(way)
             current = way[-1]
         return tuple(lanes)
-
-    def _internal_start(
-        self, lane_id: str, next_edge: str, reach: dict[str, int], keep_lane: bool
-    ) -> tuple[str, tuple[str, ...]] | None:
-        """The internal lane to start on and its way on to ``next_edge``.
-
-        The vehicle's own lane where its way reaches as far as any lane of its internal
-        edge (or ``keep_lane``), else the nearest such sibling lane: a vehicle that drifted
-        onto the neighbouring lane of a multi-lane internal edge (SUMO reports the lane its
-        front is nearest to) changes back at once, as on a normal edge. None where the
-        vehicle's lane leads to no lane of ``next_edge``.
-        """
-
-        def best_way(lid: str) -> tuple[int, tuple[str, ...]] | None:
-            ways = self._ways_from_internal(lid, next_edge)
-            if not ways:
-                return None
-            way = max(ways, key=lambda w: reach.get(w[-1], -1))  # stable: the first
-            return reach.get(way[-1], -1), way
-
-        own = best_way(lane_id)
-        if own is None:
-            return None
-        if keep_lane:
-            return lane_id, own[1]
-        siblings = {
-            lid: found
-            for lid in self.edge_lanes(edge_of(lane_id))
-            if (found := best_way(lid)) is not None
-        }
-        start = _nearest_furthest(lane_id, {lid: r for lid, (r, _) in siblings.items()})
-        return start, siblings[start][1]
 
     def _ways_from_internal(self, lane_id: str, next_edge: str) -> list[tuple[str, ...]]:
         if edge_of(lane_id) == next_edge:

@@ -144,8 +144,8 @@ def test_a_lane_change_is_due_where_the_route_leaves_the_lane_on_its_edge():
     chain = LaneChain(("B_1", ":K_1_0", "D_0"), np.zeros((0, 2)), none, none.astype(np.int64))
     assert _changes_lanes(chain, "B_0")
     assert not _changes_lanes(chain, "B_1")  # on the lane that leads on
-    assert not _changes_lanes(chain, ":K_0_0")  # another internal edge of the junction
-    assert _changes_lanes(chain, ":K_1_1")  # beside the chain's lane on its internal edge
+    assert not _changes_lanes(chain, ":K_0_0")  # inside a junction: no lane change there
+    assert not _changes_lanes(chain, ":K_1_1")  # not even beside the chain's internal lane
     assert not _changes_lanes(chain, "X_0")  # an edge the chain does not hold
 
 

@@ -168,10 +168,11 @@ def test_the_chain_goes_on_through_a_turn_before_a_lane_change_it_cannot_make():
     assert on_b1.lane_ids == on_b.lane_ids  # already on the lane that leads on
 
 
-def test_on_a_multi_lane_internal_edge_the_chain_changes_back_to_the_lane_that_leads_on():
-    # Episode 29's split node: A's two lanes run through the internal edge :S_0 (lanes side
-    # by side) onto B; only B_0 goes on to C. An SDV that drifted onto :S_0_1 (nudging past
-    # a car) changes back to :S_0_0 at once, not 8 m later on B's short lane.
+def test_on_a_multi_lane_internal_edge_the_chain_follows_the_vehicle_s_internal_lane():
+    # A split node: A's two lanes run through the internal edge :S_0 (lanes side by side)
+    # onto B; only B_0 goes on to C. An SDV that drifted onto :S_0_1 (nudging past a car)
+    # stays on it through the node: the lane change comes on B. Changing lanes inside the
+    # node cost every planner progress in the closed loop (session 8, episode 1).
     lane_map = LaneMap(
         [
             _lane("A_0", 0.0, 0.0, 60.0, (":S_0_0",)),
@@ -189,8 +190,8 @@ def test_on_a_multi_lane_internal_edge_the_chain_changes_back_to_the_lane_that_l
     )
     routes = RouteLanes(lane_map)
     drifted = routes.chain(["A", "B", "C"], 0, ":S_0_1", back_m=0.0)
-    assert drifted.lane_ids == (":S_0_0", "B_0", ":K_0_0", "C_0")
-    kept = routes.chain(["A", "B", "C"], 0, ":S_0_1", back_m=0.0, keep_lane=True)
-    assert kept.lane_ids == (":S_0_1", "B_1")
+    assert drifted.lane_ids == (":S_0_1", "B_1")
+    on_b = routes.chain(["A", "B", "C"], 1, "B_1", back_m=0.0)
+    assert on_b.lane_ids == ("B_0", ":K_0_0", "C_0")  # the lane change, after the node
     on_lane = routes.chain(["A", "B", "C"], 0, ":S_0_0", back_m=0.0)
-    assert on_lane.lane_ids == drifted.lane_ids
+    assert on_lane.lane_ids == (":S_0_0", "B_0", ":K_0_0", "C_0")
