@@ -47,7 +47,8 @@ A cycle (:meth:`Planner.plan`):
    hard upper bound where the emergency deceleration allows.
    The QPs of a cycle share an ADMM iteration budget (``path_iterations_per_cycle`` of
    the path QPs, ``qp_iterations_per_cycle`` in all): a solve stops at what is left, and
-   a spent budget moves the chain on, as a deadline would, but reproducibly.
+   a spent budget moves the chain on, as a deadline would, but reproducibly. The two plans
+   of a lane-change cycle share it (:meth:`Planner.plan_lane_change`).
 5. The output is checked (finite, limits, hard bounds); whatever it does not respect is
    listed in ``PlanResult.violations`` (never silently).
 
@@ -116,6 +117,9 @@ _CAP_WINDOW_M = 2.0
 _FALLBACK_SWERVE_M = 1.0  # largest lateral excursion of the path fallback's heading term
 _REFERENCE_CACHE = 8
 _CONTACT_MARGIN_M = 0.1  # the world-frame check's clearance to a static actor's box
+# The second plan of a lane-change cycle gets what the first left of the cycle's iteration
+# budget, but at least this share of it: the own lane is always planned.
+_SECOND_PLAN_MIN_SHARE = 1 / 3
 
 
 @dataclass(frozen=True)
@@ -175,6 +179,7 @@ class _Stage:
     qp_cpu_s: float = 0.0
     path_iters: int = 0
     speed_iters: int = 0
+    qp_budget: int = 0  # ADMM iterations this plan's QPs may use together
 
     def note(self, reason: str) -> None:
         self.notes = [*(self.notes or []), reason]
@@ -214,6 +219,8 @@ class Planner:
         self._path_warm: tuple[QPResult, tuple[str, ...], float] | None = None
         # The plan of the last cycle that kept its lane for a gap (plan_lane_change).
         self._lane_kept: PlanResult | None = None
+        # ADMM iterations that an earlier plan of the same cycle used (plan_lane_change).
+        self._iterations_spent = 0
         self._route_lanes_cache: tuple[Scene | None, dict[int, set[str]]] = (None, {})
         self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
 
@@ -327,8 +334,9 @@ class Planner:
         change covers more than ``lane_change_wait_m``: a lane change that has started to
         move would otherwise win one cycle and lose the next. This is a gap acceptance read
         from the planner's own predictions. The second plan starts from the same previous
-        plan as the first, and the returned solve times are both plans' sums (what the
-        cycle cost).
+        plan as the first, and gets what the first left of the cycle's iteration budget
+        (``config.qp_iterations_per_cycle``), but at least a third of it; the returned
+        solve times and iterations are both plans' sums (what the cycle cost).
 
         Returns:
             The plan, and whether it changes lanes.
@@ -347,6 +355,7 @@ class Planner:
             return change, True
         after_change = (self.previous, self._path_warm)
         self.previous, self._path_warm = before
+        self._iterations_spent = self._budget_used(*change.iterations)
         try:
             keep = self.plan(
                 scene, t_index, route_lanes=keep_lanes, cost_map=cost_map, stop_at_route_end=True
@@ -354,6 +363,8 @@ class Planner:
         except (SceneError, MapError):  # the own lane cannot be planned on: change lanes
             self.previous, self._path_warm = after_change
             return change, True
+        finally:
+            self._iterations_spent = 0
         if change_ok:
             keeps = _acceptable(keep) and (
                 float(keep.trajectory.s_m[-1]) >= covers + cfg.lane_change_gain_m
@@ -371,7 +382,11 @@ class Planner:
             a.path_s + b.path_s, a.speed_s + b.speed_s, a.total_s + b.total_s,
             a.qp_cpu_s + b.qp_cpu_s,
         )  # fmt: skip
-        chosen = dataclasses.replace(chosen, solve_time_s=times)
+        iterations = (
+            change.iterations[0] + keep.iterations[0],
+            change.iterations[1] + keep.iterations[1],
+        )
+        chosen = dataclasses.replace(chosen, solve_time_s=times, iterations=iterations)
         self.previous = chosen
         self._lane_kept = chosen if keeps else None
         return chosen, not keeps
@@ -386,7 +401,9 @@ class Planner:
         stop_at_end: bool,
     ) -> PlanResult:
         cfg = self.config
-        stage = _Stage()
+        total = cfg.qp_iterations_per_cycle
+        floor = int(total * _SECOND_PLAN_MIN_SHARE) if self._iterations_spent else 0
+        stage = _Stage(qp_budget=max(total - self._iterations_spent, floor))
         # The ego is where its route starts (its lane, a little behind): a route that
         # passes near itself again later must not pull it there.
         s0, l0 = ref.project_near(ego.xy_m, ref.route_start_s_m)
@@ -605,7 +622,7 @@ class Planner:
             # A cold start (no previous solution to start from: the first cycle on a
             # route) gets the solver's own cap; the speed QPs' budget does not pay for it.
             cold = i == 1 and qp_warm is None
-            budget = cfg.path_iterations_per_cycle - stage.path_iters
+            budget = min(cfg.path_iterations_per_cycle, stage.qp_budget) - stage.path_iters
             if budget < _MIN_SOLVE_ITERATIONS and not cold:
                 stage.note("path QP iteration budget of the cycle spent")
                 break
@@ -858,10 +875,12 @@ class Planner:
         return s, np.maximum(v, 0.0), a  # _compose keeps s monotone
 
     def _qp_budget(self, stage: _Stage) -> int:
-        """ADMM iterations left to the cycle's QPs."""
-        cfg = self.config
-        path = min(stage.path_iters, cfg.path_iterations_per_cycle)
-        return cfg.qp_iterations_per_cycle - path - stage.speed_iters
+        """ADMM iterations left to the plan's QPs."""
+        return stage.qp_budget - self._budget_used(stage.path_iters, stage.speed_iters)
+
+    def _budget_used(self, path_iters: int, speed_iters: int) -> int:
+        """The iterations that count against the cycle's budget (not a cold path start's)."""
+        return min(path_iters, self.config.path_iterations_per_cycle) + speed_iters
 
     def _previous_profile(
         self,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import shapely
@@ -34,6 +36,9 @@ from tests.synthetic import fork_map
 
 EGO_X, EGO_V = 20.0, 10.0
 LIM = PLAN_DEFAULT.limits
+
+# What plan_lane_change accepts without comparing: no fallback needed.
+ACCEPTABLE = (PlanStatus.OPTIMAL, PlanStatus.OPTIMAL_INACCURATE)
 
 
 def run(others=(), lane_map=None, probability=1.0, occupancy=True, planner=None, **kw):
@@ -489,11 +494,29 @@ def test_a_lane_change_into_a_car_on_the_target_lane_waits_on_the_own_lane(behin
     assert alone.status is PlanStatus.RELAXED and alone.violations
     result, changes = Planner().plan_lane_change(sc, None, ("L",), ("R",), cm)
     assert not changes
-    assert result.status is PlanStatus.OPTIMAL and not result.violations
+    assert result.status in ACCEPTABLE and not result.violations
     assert_sane(result)
     tr = result.trajectory
     assert np.abs(tr.xy_m[:, 1]).max() < 0.3  # stays on R
     assert tr.xy_m[-1, 0] + ego.length_m / 2 <= 100.0  # short of R's end
+
+
+def test_the_two_plans_of_a_lane_change_cycle_share_its_iteration_budget():
+    # The car alongside again, with a budget of 300 iterations: the lane change's plan
+    # spends it, and the own lane gets a third of it, not a budget of its own.
+    cfg = dataclasses.replace(PLAN_DEFAULT, qp_iterations_per_cycle=300)
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    car = moving("car", EGO_X - 2.0, 3.6, 11.0)
+    sc = scene(road(100.0), ego, [car])
+    movers = [timed(car)]
+    cm = cost_map(sc, {"car": movers}, movers)
+    alone = Planner(cfg).plan(sc, route_lanes=("L",), cost_map=cm)
+    result, _ = Planner(cfg).plan_lane_change(sc, None, ("L",), ("R",), cm)
+    assert_sane(result)
+    # a cold first path start is not counted against the budget (the solver's own cap)
+    used = min(alone.iterations[0], cfg.path_iterations_per_cycle) + alone.iterations[1]
+    keep = int(np.sum(np.subtract(result.iterations, alone.iterations)))
+    assert 0 < keep <= max(cfg.qp_iterations_per_cycle - used, cfg.qp_iterations_per_cycle // 3)
 
 
 def test_a_lane_change_with_a_gap_on_the_target_lane_is_taken_at_once():
@@ -570,7 +593,7 @@ def test_a_lane_change_that_waits_for_a_gap_drives_on_along_the_own_lane_first()
     # Changing now is acceptable, but the ego stands until the cars have passed.
     assert not alone.violations and alone.trajectory.s_m[-1] < PLAN_DEFAULT.lane_change_wait_m
     result, changes = Planner().plan_lane_change(sc, None, ("L",), ("R",), cm)
-    assert not changes and result.status is PlanStatus.OPTIMAL and not result.violations
+    assert not changes and result.status in ACCEPTABLE and not result.violations
     tr = result.trajectory
     assert np.abs(tr.xy_m[:, 1]).max() < 0.3  # on R
     assert tr.s_m[-1] >= alone.trajectory.s_m[-1] + PLAN_DEFAULT.lane_change_gain_m
