@@ -504,7 +504,7 @@ class Planner:
             v_cap = np.maximum(_interval_min(path.arc_m, v_cap_along, lo, hi), brake_v + 0.1)
             return v_ref, v_cap
 
-        profile = self._solve_speed(sb, v0, a0, s_free, caps, reach, stage)
+        profile = self._solve_speed(sb, v0, a0, s_free, caps, reach, path_end, stage)
         if profile is None:
             # Hard actor bounds moved within reach (fences and the path's end stay), then
             # every actor bound made soft.
@@ -515,7 +515,9 @@ class Planner:
             ):
                 if self._qp_budget(stage) < _MIN_SOLVE_ITERATIONS:
                     break
-                profile = self._solve_speed(relaxed, v0, a0, s_free, caps, reach, stage)
+                profile = self._solve_speed(
+                    relaxed, v0, a0, s_free, caps, reach, path_end, stage
+                )
                 if profile is not None:
                     stage.worse(
                         PlanStatus.RELAXED,
@@ -790,9 +792,13 @@ class Planner:
         s_guess: FloatArray,
         caps: Any,
         reach: _Reach,
+        path_end_m: float,
         stage: _Stage,
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """(s, v, a) of the speed QP (see the module docstring), or None if it failed.
+
+        ``path_end_m``: the hard upper bound where the path ends (not a stop: the reference
+        does not approach it).
 
         An iterate at OSQP's iteration cap is used when it passes the same checks as a
         solution (OPTIMAL_INACCURATE). OSQP starts from its last iterate: the last solution
@@ -825,13 +831,12 @@ class Planner:
         # costs OSQP its whole iteration budget.
         sb = sb.clamped(reach.s_min_m, reach.s_max_m)
 
-        # The reference approaches the hard upper bounds and the soft ones of likely actors
-        # (weights of p >= p_hard: hard yields' headway, relaxed hard bounds), not the
-        # path's end (not a stop).
-        end = float(np.max(sb.hard_upper_m[np.isfinite(sb.hard_upper_m)], initial=0.0))
+        # The reference approaches the hard upper bounds (stop fences too, also where one
+        # is the only bound) and the soft ones of likely actors (weights of p >= p_hard:
+        # hard yields' headway, relaxed hard bounds), not the path's end (not a stop).
         likely = sb.w1_upper >= cfg.speed.w_slack_linear * cfg.speed.p_hard
         upper = np.minimum(sb.hard_upper_m, np.where(likely, sb.soft_upper_m, np.inf))
-        approach_upper = np.where(upper < end - 1e-6, upper, np.inf)
+        approach_upper = np.where(upper < path_end_m - 1e-6, upper, np.inf)
 
         def reference(s_a: FloatArray, s_b: FloatArray) -> tuple[FloatArray, FloatArray]:
             v_ref, v_cap = caps(s_a, s_b)

@@ -564,6 +564,9 @@ def test_a_static_actor_that_the_box_swings_into_on_a_sharp_bend_stops_the_ego()
     )
     assert contact is not None  # the path does swing into it: only the speed keeps clear
     assert tr.s_m.max() <= contact[0] - PLAN_DEFAULT.speed.stop_gap_m + 0.05
+    # One braking ramp onto the fence (the reference approaches it), not a stop short of
+    # it and a start again towards it.
+    assert (np.diff(tr.v_mps) <= 0.05).all() and tr.v_mps[-1] < 0.1
 
 
 def test_first_contact_is_the_first_pose_whose_box_overlaps():
