@@ -219,8 +219,6 @@ class Planner:
         self._path_warm: tuple[QPResult, tuple[str, ...], float] | None = None
         # The plan of the last cycle that kept its lane for a gap (plan_lane_change).
         self._lane_kept: PlanResult | None = None
-        # ADMM iterations that an earlier plan of the same cycle used (plan_lane_change).
-        self._iterations_spent = 0
         self._route_lanes_cache: tuple[Scene | None, dict[int, set[str]]] = (None, {})
         self._references: dict[tuple[int, tuple[str, ...]], tuple[LaneMap, ReferenceLine]] = {}
 
@@ -270,6 +268,22 @@ class Planner:
             SceneError: no SDV, the SDV unobserved at ``t_index``, or too far from its route.
             MapError: ``route_lanes`` empty, unknown, or not chained by successors.
         """
+        return self._plan(
+            scene, t_index, predictor, route_lanes, cost_map, stop_at_route_end,
+            self.config.qp_iterations_per_cycle,
+        )  # fmt: skip
+
+    def _plan(
+        self,
+        scene: Scene,
+        t_index: int | None,
+        predictor: Any,
+        route_lanes: Sequence[str] | None,
+        cost_map: CostMap | None,
+        stop_at_route_end: bool | None,
+        qp_budget: int,
+    ) -> PlanResult:
+        """:meth:`plan` with the ADMM iterations that this plan's QPs may use together."""
         start = time.perf_counter()
         cfg = self.config
         if scene.sdv_id is None:
@@ -299,7 +313,7 @@ class Planner:
             cost_map = costmap(scene, t, predictor=predictor)
             costmap_s = time.perf_counter() - before
         stop_at_end = cfg.stop_at_route_end if stop_at_route_end is None else stop_at_route_end
-        result = self._cycle(scene, t, ego, ref, cost_map, stop_at_end)
+        result = self._cycle(scene, t, ego, ref, cost_map, stop_at_end, qp_budget)
         result = _with_total(result, time.perf_counter() - start - costmap_s)
         self.previous = result
         return result
@@ -355,16 +369,15 @@ class Planner:
             return change, True
         after_change = (self.previous, self._path_warm)
         self.previous, self._path_warm = before
-        self._iterations_spent = self._budget_used(*change.iterations)
+        total = cfg.qp_iterations_per_cycle
+        left = max(
+            total - self._budget_used(*change.iterations), int(total * _SECOND_PLAN_MIN_SHARE)
+        )
         try:
-            keep = self.plan(
-                scene, t_index, route_lanes=keep_lanes, cost_map=cost_map, stop_at_route_end=True
-            )
+            keep = self._plan(scene, t_index, None, keep_lanes, cost_map, True, left)
         except (SceneError, MapError):  # the own lane cannot be planned on: change lanes
             self.previous, self._path_warm = after_change
             return change, True
-        finally:
-            self._iterations_spent = 0
         if change_ok:
             keeps = _acceptable(keep) and (
                 float(keep.trajectory.s_m[-1]) >= covers + cfg.lane_change_gain_m
@@ -399,11 +412,10 @@ class Planner:
         ref: ReferenceLine,
         cost_map: CostMap,
         stop_at_end: bool,
+        qp_budget: int,
     ) -> PlanResult:
         cfg = self.config
-        total = cfg.qp_iterations_per_cycle
-        floor = int(total * _SECOND_PLAN_MIN_SHARE) if self._iterations_spent else 0
-        stage = _Stage(qp_budget=max(total - self._iterations_spent, floor))
+        stage = _Stage(qp_budget=qp_budget)
         # The ego is where its route starts (its lane, a little behind): a route that
         # passes near itself again later must not pull it there.
         s0, l0 = ref.project_near(ego.xy_m, ref.route_start_s_m)
@@ -515,9 +527,7 @@ class Planner:
             ):
                 if self._qp_budget(stage) < _MIN_SOLVE_ITERATIONS:
                     break
-                profile = self._solve_speed(
-                    relaxed, v0, a0, s_free, caps, reach, path_end, stage
-                )
+                profile = self._solve_speed(relaxed, v0, a0, s_free, caps, reach, path_end, stage)
                 if profile is not None:
                     stage.worse(
                         PlanStatus.RELAXED,

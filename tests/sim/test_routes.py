@@ -172,7 +172,7 @@ def test_on_a_multi_lane_internal_edge_the_chain_follows_the_vehicle_s_internal_
     # A split node: A's two lanes run through the internal edge :S_0 (lanes side by side)
     # onto B; only B_0 goes on to C. An SDV that drifted onto :S_0_1 (nudging past a car)
     # stays on it through the node: the lane change comes on B. Changing lanes inside the
-    # node cost every planner progress in the closed loop (session 8, episode 1).
+    # node cost every planner progress in the closed loop (episode 1 of the spider runs).
     lane_map = LaneMap(
         [
             _lane("A_0", 0.0, 0.0, 60.0, (":S_0_0",)),
