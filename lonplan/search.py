@@ -25,14 +25,20 @@ The reading:
 4. A path's probability is the product of the shares along it; the leaves' probabilities
    sum to 1. The k most probable leaves come from Dijkstra on -log q from the virtual
    source (``networkx.single_source_dijkstra``); leaves of probability 0 are left out.
-5. Reach. Given the path, the probability of reaching cell k is p_k / Q_k, where Q_k is
+5. Forks beyond the reach. A fork whose branches are all unlikely to be reached given the
+   path so far (max_b p_b / Q < 0.2, Q the product of the shares entered before it) is no
+   choice the prediction informs: its shares are read from p near 0, and the early reach of
+   every leaf below lies before its branches' cells. The leaves below such a fork are one
+   path (:func:`most_likely_paths` sums their probabilities and takes the geometry of the
+   most probable), so k paths are k different readings rather than copies of one.
+6. Reach. Given the path, the probability of reaching cell k is p_k / Q_k, where Q_k is
    the product of the shares of the branches the path has entered by cell k (a branch
    counts from its first non-overlapping cell on). The reach is the last cell where that
    is >= 0.5; the late and early reaches use 0.8 (nearer) and 0.2 (farther). Choice: the
    design's p_k / p_b, with p_b the p of the branch's first cell, equals this where the
    actor surely reaches the fork; where it does not (a fork near the edge of the horizon),
    dividing by p_b would condition on reaching the fork and push every reach past it.
-6. The reach cell holds the front bumper: the center's target is
+7. The reach cell holds the front bumper: the center's target is
    ``cell_length (k + 0.5) - length / 2`` metres along the path, never behind the current
    position (0) nor past the path's end.
 
@@ -87,6 +93,8 @@ class BranchTree:
             by < 10 % (where the share is read, and from where Q_k counts it).
         running_min_changed: unique cells whose p the running minimum lowered.
         num_cells: unique valid cells.
+        forks_beyond_reach: forks whose branches lie beyond the early reach (step 5 of the
+            module docstring); the leaves below one are merged into one path.
     """
 
     actor_id: str
@@ -97,6 +105,7 @@ class BranchTree:
     branch_depth: dict[int, int] = field(repr=False)
     running_min_changed: int
     num_cells: int
+    forks_beyond_reach: frozenset[int] = frozenset()
 
     @property
     def running_min_changed_share(self) -> float:
@@ -116,9 +125,11 @@ class ActorPath:
     Attributes:
         actor_id / t_index: the actor-frame.
         horizon_s: the prediction's horizon (the reach is where the actor is then).
-        probability: product of the branch shares along the path.
+        probability: product of the branch shares along the path (summed over the leaves
+            merged below a fork beyond the reach).
         path_indices: indices into the prediction's ``paths`` of the candidate paths that end
-            in this leaf (the first one gives the geometry).
+            in this path's leaves (the first one, of the most probable leaf, gives the
+            geometry).
         cell_keys: (N,) the path's valid cells.
         p: (N,) their probabilities after the running minimum.
         p_given_path: (N,) p / Q: the probability of reaching each cell given the path.
@@ -354,6 +365,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
     tree = shapely.STRtree(cells.polygons) if len(cells.polygons) else None
     share: dict[int, float] = {}
     branch_depth: dict[int, int] = {}
+    branch_p: dict[int, float] = {}
     for node in list(graph.nodes):
         children = sorted(graph.successors(node))
         if not children:
@@ -375,6 +387,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
                 d = int(cells.depth[index_of[child]])
                 p_b.append(float(cells.p[index_of[child]]))
             branch_depth[child] = d
+            branch_p[child] = p_b[-1]
         total = sum(p_b)
         for child, pb in zip(children, p_b, strict=True):
             q = pb / total if total > 0 else 1.0 / len(children)
@@ -383,6 +396,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
     roots = tuple(sorted(graph.successors(SOURCE)))
     leaves = tuple(n for n in graph.nodes if n != SOURCE and graph.out_degree(n) == 0)
     changed = int((cells.p_raw - cells.p > 1e-12).sum())
+    beyond = _forks_beyond_reach(graph, share, branch_p)
     result = BranchTree(
         actor_id=actor.actor_id,
         graph=graph,
@@ -392,8 +406,32 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
         branch_depth=branch_depth,
         running_min_changed=changed,
         num_cells=len(cells.keys),
+        forks_beyond_reach=beyond,
     )
     return result, cells, p_rm
+
+
+def _forks_beyond_reach(
+    graph: nx.DiGraph, share: dict[int, float], branch_p: dict[int, float]
+) -> frozenset[int]:
+    """The first forks on each path whose branches are all unlikely to be reached.
+
+    A fork (not the source: its roots are the actor's present lanes) is beyond the reach when
+    ``max_b p_b / Q < EARLY_LEVEL``, Q being the product of the shares entered before it.
+    Below such a fork nothing is tested: the whole subtree is one path.
+    """
+    beyond: set[int] = set()
+    stack = [(SOURCE, 1.0)]
+    while stack:
+        node, q = stack.pop()
+        children = list(graph.successors(node))
+        if len(children) > 1 and node != SOURCE:
+            reached = max(branch_p[c] for c in children) / max(q, 1e-300)
+            if reached < EARLY_LEVEL:
+                beyond.add(node)
+                continue
+        stack.extend((c, q * share.get(c, 1.0)) for c in children)
+    return frozenset(beyond)
 
 
 def _last_at_least(values: FloatArray, level: float) -> int:
@@ -407,13 +445,14 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
     Reads the spatial occupancy prediction (per cell: occupied at some time within the
     horizon) as branch choices and reaches, as the module docstring describes: running
     minimum along each path, branch shares at forks from the first non-overlapping cells,
-    path probability = product of shares, the k best leaves by Dijkstra on -log q, reaches
+    path probability = product of shares, the k best leaves by Dijkstra on -log q (the
+    leaves below a fork beyond the reach merged into one path), reaches
     at 0.5 (nominal), 0.8 (late) and 0.2 (early) of the probability given the path. It is
     not a temporal prediction; the timing (:meth:`ActorPath.timed`) is a further model.
 
     Args:
         actor: one actor's :class:`PathOccupancy` (``predict``'s output).
-        k: how many paths at most (fewer where the tree has fewer leaves of probability
+        k: how many paths at most (fewer where the tree has fewer readings of probability
             > 0).
 
     Returns:
@@ -435,20 +474,19 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
     for i, row in enumerate(cells.rows):
         if len(row):
             end_of.setdefault(int(cells.keys[row[-1]]), []).append(i)
-    ranked = sorted(
-        (leaf for leaf in tree.leaves if math.isfinite(dist[leaf])),
-        key=lambda leaf: (dist[leaf], end_of.get(leaf, [len(cells.rows)])[0]),
-    )
+    groups = _leaf_groups(tree, dist, route, end_of)
     out = []
-    for leaf in ranked[:k]:
-        indices = tuple(end_of[leaf])
+    for head, leaves, probability in groups[:k]:
+        leaf = leaves[0]
+        indices = tuple(i for lf in leaves for i in end_of[lf])
         i = indices[0]
         path = actor.paths[i]
         keys = np.asarray(route[leaf][1:], dtype=np.int64)
         n = len(keys)
         p = p_rm[i, :n]
         q = np.ones(n)
-        for node in keys.tolist():
+        shared = route[head][1:]  # a merged group's shares stop at its fork
+        for node in shared:
             if node in tree.share:
                 q[tree.branch_depth[node] :] *= tree.share[node]
         given = p / np.maximum(q, 1e-300)
@@ -459,7 +497,7 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
                 actor_id=actor.actor_id,
                 t_index=actor.t_index,
                 horizon_s=actor.horizon_s,
-                probability=min(1.0, math.exp(-dist[leaf])),
+                probability=min(1.0, probability),
                 path_indices=indices,
                 cell_keys=keys,
                 p=p.copy(),
@@ -480,6 +518,39 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
             )
         )
     return out
+
+
+def _leaf_groups(
+    tree: BranchTree,
+    dist: dict[int, float],
+    route: dict[int, list[int]],
+    end_of: dict[int, list[int]],
+) -> list[tuple[int, list[int], float]]:
+    """The tree's readings, most probable first: (head, leaves, probability) each.
+
+    A leaf below a fork beyond the reach belongs to that fork's group (head = the fork), any
+    other leaf is its own (head = the leaf). A group's leaves are ordered most probable
+    first (ties: by path index), so the first gives the geometry; its probability is the
+    sum of theirs. Leaves and groups of probability 0 are left out.
+    """
+    members: dict[int, list[int]] = {}
+    for leaf in tree.leaves:
+        if not math.isfinite(dist[leaf]):
+            continue
+        head = next((n for n in route[leaf] if n in tree.forks_beyond_reach), leaf)
+        members.setdefault(head, []).append(leaf)
+
+    def order(leaf: int) -> tuple[float, int]:
+        return dist[leaf], end_of[leaf][0]
+
+    groups = []
+    for head, leaves in members.items():
+        leaves.sort(key=order)
+        probability = sum(math.exp(-dist[leaf]) for leaf in leaves)
+        if probability > 0:
+            groups.append((head, leaves, probability))
+    groups.sort(key=lambda g: (-g[2], order(g[1][0])[1]))
+    return groups
 
 
 def _center_s(path: LanePath, cell: int, length_m: float) -> float:

@@ -192,7 +192,37 @@ def test_a_branch_of_probability_zero_is_left_out(fork_scene) -> None:
 
 def test_siblings_without_probability_share_equally(fork_scene) -> None:
     occ = _occupancy(fork_scene, "car", 10, _fork_p(0.0, 0.0))
-    assert [p.probability for p in most_likely_paths(occ)] == pytest.approx([0.5, 0.5])
+    tree = branch_tree(occ)
+    assert sorted(tree.leaf_probabilities().values()) == pytest.approx([0.5, 0.5])
+    # A fork that is never reached is no choice: its leaves are one path.
+    (path,) = most_likely_paths(occ)
+    assert path.probability == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    ("b", "c", "merged"),
+    [(0.15, 0.1, True), (0.19, 0.01, True), (0.25, 0.05, False), (0.7, 0.3, False)],
+    ids=["both-unlikely", "larger-just-below", "larger-above", "reached"],
+)
+def test_leaves_below_a_fork_beyond_the_reach_are_one_path(fork_scene, b, c, merged) -> None:
+    """A fork whose branches are reached with p < 0.2 is merged: one path, summed probability."""
+    occ = _occupancy(fork_scene, "car", 10, _fork_p(b, c))
+    tree = branch_tree(occ)
+    shared = int((occ.cell_keys[0] == occ.cell_keys[1]).sum())
+    fork = int(occ.cell_keys[0, shared - 1])
+    assert (fork in tree.forks_beyond_reach) is merged
+    paths = most_likely_paths(occ, k=3)
+    if merged:
+        (path,) = paths
+        assert path.probability == pytest.approx(1.0)
+        assert path.lane_ids[-1] == "B"  # the more probable leaf gives the geometry
+        assert sorted(path.path_indices) == [0, 1]
+        # Its shares stop at the fork: reach given the path is p itself, before the fork.
+        np.testing.assert_allclose(path.p_given_path, path.p)
+        assert path.reach_early_cell < tree.branch_depth[int(occ.cell_keys[0, shared])]
+    else:
+        assert [p.lane_ids[-1] for p in paths] == ["B", "C"]
+        assert [p.probability for p in paths] == pytest.approx([b / (b + c), c / (b + c)])
 
 
 def test_reaches_at_the_three_levels_with_the_front_bumper_correction() -> None:
