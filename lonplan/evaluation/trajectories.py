@@ -84,7 +84,7 @@ from lonplan.predictors.mixture import TrajectoryMixture
 from lonplan.predictors.path_occupancy import PathOccupancy
 from lonplan.predictors.registry import Predictor, get_predictor
 from lonplan.scene import Scene
-from lonplan.search import ActorPath, most_likely_paths
+from lonplan.search import most_likely_paths
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -702,21 +702,23 @@ def _lon_frame(
         return None
     followed_cache: dict[int, bool] = {}
 
-    def followed(ap: ActorPath) -> bool:
-        i = ap.path_indices[0]
+    def followed(i: int) -> bool:
         if i not in followed_cache:
             lane_path = actor.paths[i]
             cells = lane_path.cell_polygons[lane_path.cell_valid]
             followed_cache[i] = path_followed(future_xy_m, list(cells), config.follow_tolerance_m)
         return followed_cache[i]
 
+    # A path stands for all the candidate paths it merged (DESIGN 9): it is followed where
+    # one of them is, and the truth's arc length is read along that one.
     scored = paths[: config.calibration_paths]
-    flags = np.array([followed(ap) for ap in scored], dtype=bool)
+    taken = [next((i for i in ap.path_indices if followed(i)), -1) for ap in scored]
+    flags = np.array([i >= 0 for i in taken], dtype=bool)
     rank = int(np.argmax(flags)) if flags.any() else -1
     reach = (0.0, 0.0, 0.0, 0.0)
     if rank >= 0:
-        ap = scored[rank]
-        true_s = project_arc_length(ap.centerline_m, ap.stations_s_m, future_xy_m[-1])
+        ap, lane_path = scored[rank], actor.paths[taken[rank]]
+        true_s = project_arc_length(lane_path.centerline_m, lane_path.stations_s_m, future_xy_m[-1])
         reach = (true_s, ap.reach_s_m, ap.reach_late_s_m, ap.reach_early_s_m)
     lowered, cells = running_min_lowered(actor)
     return _LonFrame(

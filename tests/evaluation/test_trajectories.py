@@ -219,6 +219,18 @@ def test_fork_not_reached_within_the_horizon_follows_both_branches():
     assert cal["exclusive"]["ece"]["mean"] == pytest.approx(0.0, abs=1e-9)
 
 
+def test_a_merged_path_is_followed_where_any_of_its_candidate_paths_is():
+    """A fork beyond the reach merges B and C into one path with C's geometry (the likelier
+    leaf); the car drives on to B, so that path is followed, and the truth is read along B."""
+    scene = _fork_scene(100.0)
+    config = TrajectoryEvalConfig(horizon_s=9.0, methods=("lon",), max_sdv_distance_m=1e6)
+    occ = _occupancy(scene, 10, 9.0, 0.05, 0.15)
+    s = evaluate_scene(scene, config, {"lon": _Fixed(occ)}).scores
+    np.testing.assert_allclose(s.path_probability, [1.0], atol=1e-9)
+    np.testing.assert_array_equal(s.path_followed, [True])
+    assert s.reach_valid[0] and s.reach_true_s_m[0] == pytest.approx(90.0, abs=0.5)
+
+
 def test_running_minimum_count_matches_the_branch_tree():
     scene = _fork_scene(100.0)
     for rising in (False, True):
