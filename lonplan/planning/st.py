@@ -23,7 +23,10 @@ Decision rule (no DP; decided once per footprint, before the QP):
   (``s_hi < s_free - L/2`` there) is a follower that would catch up from behind: it is
   its to yield. Also trajectories with probability below ``p_ignore``.
 - A hard OVERTAKE that conflicts with the other hard bounds (a yield, a fence, the path's
-  end) or lies beyond the strongest acceleration becomes a YIELD.
+  end) or lies beyond the strongest acceleration becomes a YIELD, unless its footprint
+  first appears behind the rear of the hardest braking profile: then it is a follower
+  (IGNORE). Yielding to it would ask the ego to stay behind a car that joins its path
+  behind it, which no braking reaches.
 - YIELD: otherwise. Constraint ``s(t) <= max(0, s_lo(t) - L/2 - min_gap)`` at the
   footprint's times (never behind where the ego is: a stopped ego waits in place); since
   v >= 0 this also keeps the ego behind it before it arrives.
@@ -390,9 +393,18 @@ def _footprint_speed(fp: STFootprint) -> FloatArray:
 
 
 def _decide(
-    fp: STFootprint, s_free_m: FloatArray, half: float, config: SpeedQPConfig, force_yield: bool
+    fp: STFootprint,
+    s_free_m: FloatArray,
+    s_nearest_m: FloatArray,
+    half: float,
+    config: SpeedQPConfig,
+    force_yield: bool,
 ) -> tuple[Decision, np.ndarray]:
-    """One footprint's decision and the steps (T,) it constrains (see the module docstring)."""
+    """One footprint's decision and the steps (T,) it constrains (see the module docstring).
+
+    ``s_nearest_m`` (T,): the nearest the ego can be (hardest braking), against which a
+    forced yield's footprint is tested for being behind.
+    """
     m = fp.present.copy()
     if fp.probability < config.p_ignore:
         return Decision.IGNORE, m
@@ -405,8 +417,12 @@ def _decide(
     if ahead.all() and not force_yield:
         return Decision.OVERTAKE, m
     first = int(np.argmax(m))
-    if not ahead.all() and fp.s_hi_m[first] < s_free_m[first] - half:
-        return Decision.IGNORE, m  # a follower catching up from behind
+    # A follower catching up from behind: behind the free profile's rear where the ego
+    # would not pass first; behind even the hardest braking's where the ego was to pass
+    # first but cannot (its bound conflicts), since a yield to it would mean going back.
+    rear = s_free_m if not ahead.all() else s_nearest_m
+    if fp.s_hi_m[first] < rear[first] - half:
+        return Decision.IGNORE, m
     return Decision.YIELD, m
 
 
@@ -440,9 +456,18 @@ def speed_bounds(
             (:meth:`SpeedBounds.soft_within_reach`).
     """
     force: set[tuple[str, int]] = set()
+    nearest = s_free_m if s_min_m is None else s_min_m
     while True:
         out, conflicts = _assemble(
-            footprints, s_free_m, ego_length_m, fences_upper_m, path_end_m, config, force, s_max_m
+            footprints,
+            s_free_m,
+            nearest,
+            ego_length_m,
+            fences_upper_m,
+            path_end_m,
+            config,
+            force,
+            s_max_m,
         )
         if not conflicts:
             break
@@ -453,6 +478,7 @@ def speed_bounds(
 def _assemble(
     footprints: list[STFootprint],
     s_free_m: FloatArray,
+    s_nearest_m: FloatArray,
     ego_length_m: float,
     fences_upper_m: FloatArray,
     path_end_m: float,
@@ -473,7 +499,7 @@ def _assemble(
     overtakes: list[tuple[tuple[str, int], FloatArray]] = []
     for fp in footprints:
         key = (fp.actor_id, fp.index)
-        decision, m = _decide(fp, s_free_m, half, config, key in force_yield)
+        decision, m = _decide(fp, s_free_m, s_nearest_m, half, config, key in force_yield)
         decisions[key] = decision
         hard = fp.probability >= config.p_hard
         weight = 1.0 if hard else fp.probability

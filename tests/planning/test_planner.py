@@ -189,6 +189,23 @@ def test_passes_before_a_crossing_car_that_comes_late():
     assert_sane(result)
 
 
+def test_a_car_catching_up_from_behind_is_left_to_yield_while_the_ego_follows_its_lead():
+    """Passing first is the follower's decision until the lead makes the ego slow down; the
+    follower then first appears behind the ego however hard it brakes, so it is ignored,
+    not yielded to (that would ask the ego to stay behind it: an emergency stop)."""
+    lead = moving("lead", EGO_X + 30.0, 0.0, 4.0)
+    follower = moving("follower", EGO_X - 20.0, 0.0, 10.0)
+    _, _, result = run([lead, follower], lane_map=single_lane())
+    assert result.decisions["lead"] is Decision.YIELD
+    assert result.decisions.get("follower", Decision.IGNORE) is Decision.IGNORE
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    tr = result.trajectory
+    # It brakes for the lead within comfort, not to a stop.
+    assert tr.a_mps2.min() >= LIM.a_comfort_min_mps2 - 0.05
+    assert tr.v_mps[-1] > 2.0
+    assert_sane(result)
+
+
 def test_unlikely_crossing_car_is_a_soft_constraint():
     _, _, hard = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane())
     _, _, soft = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane(), probability=0.05)
