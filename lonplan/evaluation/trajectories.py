@@ -709,8 +709,8 @@ def _lon_frame(
             followed_cache[i] = path_followed(future_xy_m, list(cells), config.follow_tolerance_m)
         return followed_cache[i]
 
-    # A path stands for all the candidate paths it merged (DESIGN 9): it is followed where
-    # one of them is, and the truth's arc length is read along that one.
+    # A path stands for all the candidate paths it merged (lonplan.search, step 5): it is
+    # followed where one of them is, and the truth's arc length is read along that one.
     scored = paths[: config.calibration_paths]
     taken = [next((i for i in ap.path_indices if followed(i)), -1) for ap in scored]
     flags = np.array([i >= 0 for i in taken], dtype=bool)
