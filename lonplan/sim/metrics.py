@@ -47,8 +47,10 @@ from lonplan.datagen.traffic import STEP_S
 from lonplan.sim.comfort import CHANNELS, comfort_signals
 from lonplan.sim.episode import EpisodeTrace, SimConfig
 
-METRICS_FORMAT_VERSION = 2
-"""2: the lane-following TTC's near misses (``near_misses_lanes`` ...) added."""
+METRICS_FORMAT_VERSION = 3
+"""2: the lane-following TTC's near misses (``near_misses_lanes`` ...) added; 3: along
+lanes, the TTC starts each box at its own heading and moves a box far off its lanes
+straight (:mod:`lonplan.sim.safety`); every episode result carries ``format_version``."""
 
 EPISODE_KEYS: tuple[str, ...] = (
     "episode_id",
@@ -85,6 +87,14 @@ EPISODE_KEYS: tuple[str, ...] = (
 
 FORMAT_2_KEYS: tuple[str, ...] = ("near_misses_lanes", "near_miss_lanes_steps", "min_ttc_lanes_s")
 """Episode keys that results of format 1 lack."""
+
+
+def result_format_version(result: Mapping[str, Any]) -> int:
+    """The metrics format an episode result was written in (1 and 2 did not record it)."""
+    if "format_version" in result:
+        return int(result["format_version"])
+    return 2 if all(k in result for k in FORMAT_2_KEYS) else 1
+
 
 AGGREGATE_KEYS: tuple[str, ...] = (
     "episodes",

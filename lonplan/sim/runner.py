@@ -41,10 +41,10 @@ from lonplan.errors import ConfigError
 from lonplan.io.atomic import write_text_atomic
 from lonplan.sim.episode import SimConfig, run_episode
 from lonplan.sim.metrics import (
-    FORMAT_2_KEYS,
     METRICS_FORMAT_VERSION,
     aggregate,
     episode_metrics,
+    result_format_version,
 )
 from lonplan.sim.sumo import sumo_api
 
@@ -198,6 +198,7 @@ def _episode_job(job: tuple[SimConfig, int, str, bool, str | None]) -> tuple[str
         trace = run_episode(config, index, inputs_cache=cache)
         result = episode_metrics(trace, config)
         result["index"] = index
+        result["format_version"] = METRICS_FORMAT_VERSION
         result["settings"] = config.to_json()
         if draw:
             from lonplan.sim.strip import plot_strip
@@ -221,17 +222,18 @@ def load_episodes(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """Every episode result of a run folder, by episode id.
 
     Raises:
-        ConfigError: a result of an older format (without :data:`FORMAT_2_KEYS`).
+        ConfigError: a result of another metrics format (:data:`METRICS_FORMAT_VERSION`):
+            its metrics do not mean the same.
     """
     folder = Path(out_dir) / EPISODES_DIR
     results = []
     for path in sorted(folder.glob("*.json")):
         result = json.loads(path.read_text())
-        missing = [k for k in FORMAT_2_KEYS if k not in result]
-        if missing:
+        version = result_format_version(result)
+        if version != METRICS_FORMAT_VERSION:
             raise ConfigError(
-                f"{path}: no {', '.join(missing)} (written by an older lonplan): run into a "
-                "new folder"
+                f"{path}: metrics format {version}, this lonplan writes "
+                f"{METRICS_FORMAT_VERSION}: run into a new folder"
             )
         results.append(result)
     return results

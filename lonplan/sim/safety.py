@@ -17,7 +17,11 @@ every other box at every 0.1 s step (:func:`lonplan.sim.boxes.boxes_overlap`). A
 Time to collision (TTC): the SDV moves along its route lanes at its current speed, keeping
 its lateral offset; every other actor at its constant velocity and heading (nuPlan's actor
 model), or, given their route lanes, along them as the SDV does (a turning car then follows
-its turn instead of its tangent); the TTC with an actor is the first touching time within
+its turn instead of its tangent). Along lanes a box starts at its own pose: its heading
+joins the lanes' within ``HEADING_BLEND_S``, so the TTC is 0 only for boxes that touch now;
+a box heading more than ``CHAIN_HEADING_GATE_RAD`` off its lanes is not on them (a lane
+that SUMO assigns while the car cuts across a junction) and moves straight along its
+heading. The TTC with an actor is the first touching time within
 ``horizon_s`` (sampled every 0.1 s, refined by bisection). As in nuPlan, actors behind the
 SDV's rear axle are skipped, and so is a stopped SDV. A *near miss* is a step whose TTC
 with some actor is below the threshold (1.5 s) while the two do not touch; a near-miss
@@ -50,6 +54,16 @@ REAR_AXLE_FRACTION = 0.28
 """Rear axle behind the box center, as a fraction of the length (Pacifica: 1.46 m / 5.18 m)."""
 FRONT_BUMPER_DEPTH_M = 0.1
 DRIVABLE_TOLERANCE_M = 0.1
+HEADING_BLEND_S = 1.0
+"""Along lanes, a box's heading goes linearly from its own to the lanes' within this time."""
+CHAIN_HEADING_GATE_RAD = np.radians(30.0)
+"""A box heading further than this off its lanes (at its projection) is not following them.
+
+Lane following, lane changes included, stays well within it; the cases above it seen in
+the closed loop were a lane that SUMO assigned in a junction while the car cut across
+(40 degrees off, 2.8 m beside the lane): moved along that lane, the box swung round by
+the whole difference at once and "touched" a parked bicycle it passed 0.4 m clear.
+"""
 
 BoolArray = npt.NDArray[np.bool_]
 
@@ -229,8 +243,9 @@ def sdv_ttc(
     if a == 0 or sdv_speed_mps <= STOPPED_SPEED_MPS:
         return out
     t = np.arange(round(horizon_s / dt_s) + 1, dtype=np.float64) * dt_s
-    if chain is not None and len(chain.stations_s_m) >= 2:
-        centers, headings = _along_lanes(chain, sdv_center_m, sdv_speed_mps, t)
+    along = _along_lanes(chain, sdv_center_m, sdv_heading_rad, sdv_speed_mps, t)
+    if along is not None:
+        centers, headings = along
     else:
         forward = np.array([np.cos(sdv_heading_rad), np.sin(sdv_heading_rad)])
         centers = sdv_center_m + (sdv_speed_mps * t)[:, None] * forward
@@ -246,10 +261,9 @@ def sdv_ttc(
     other_h = np.repeat(np.asarray(other_heading_rad, np.float64)[idx][None], len(t), axis=0)
     for col, j in enumerate(idx.tolist()):
         lanes = None if other_chains is None else other_chains[j]
-        if lanes is not None and len(lanes.stations_s_m) >= 2:
-            other_c[:, col], other_h[:, col] = _along_lanes(
-                lanes, oc[col], float(np.hypot(*ov[col])), t
-            )
+        along = _along_lanes(lanes, oc[col], other_h[0, col], float(np.hypot(*ov[col])), t)
+        if along is not None:
+            other_c[:, col], other_h[:, col] = along
     out[idx] = time_to_collision_sampled(
         centers, headings, sdv_length_m, sdv_width_m,
         other_c, other_h, other_length_m[idx], other_width_m[idx], dt_s,
@@ -258,14 +272,26 @@ def sdv_ttc(
 
 
 def _along_lanes(
-    chain: LaneChain, center_m: FloatArray, speed_mps: float, t_s: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Centers (N,2) and headings (N,) at times t (N,) along a chain.
+    chain: LaneChain | None,
+    center_m: FloatArray,
+    heading_rad: float,
+    speed_mps: float,
+    t_s: FloatArray,
+) -> tuple[FloatArray, FloatArray] | None:
+    """Centers (N,2) and headings (N,) at times t (N,) along a chain; None: not on it.
 
-    From the projection of ``center_m``, at a constant speed, keeping the lateral offset.
+    From the projection of ``center_m``, at a constant speed, keeping the lateral offset;
+    the heading starts at ``heading_rad`` and joins the chain's within ``HEADING_BLEND_S``.
+    None where there is no chain or the box heads more than ``CHAIN_HEADING_GATE_RAD`` off it.
     """
+    if chain is None or len(chain.stations_s_m) < 2:
+        return None
     s0, l0 = project_on_polyline(chain.centerline_m, chain.stations_s_m, center_m)
-    return along_chain(chain, np.asarray(s0 + speed_mps * t_s, np.float64), l0)
+    centers, headings = along_chain(chain, np.asarray(s0 + speed_mps * t_s, np.float64), l0)
+    off = (heading_rad - headings[0] + np.pi) % (2.0 * np.pi) - np.pi
+    if abs(off) > CHAIN_HEADING_GATE_RAD:
+        return None
+    return centers, headings + off * np.clip(1.0 - t_s / HEADING_BLEND_S, 0.0, 1.0)
 
 
 def sdv_corners(

@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 
 from lonplan.cli import main
-from lonplan.sim.metrics import COMPARE_METRICS, aggregate, compare, compare_table, paired_bootstrap
+from lonplan.sim.metrics import (
+    COMPARE_METRICS,
+    METRICS_FORMAT_VERSION,
+    aggregate,
+    compare,
+    compare_table,
+    paired_bootstrap,
+)
 
 
 def _episode(i, collisions, km, progress, ttc=3.0):
@@ -15,6 +22,7 @@ def _episode(i, collisions, km, progress, ttc=3.0):
         "drivable_violation_steps": 0,
         "plan_cycles": 100, "fallback_cycles": 1, "cycles_with_trajectory": 100,
         "solve_time_s": [0.001, 0.002], "cycle_time_s": [0.1], "timings_s": {"total": 10.0},
+        "format_version": METRICS_FORMAT_VERSION,
     }  # fmt: skip
 
 

@@ -4,7 +4,7 @@ import pytest
 
 from lonplan.errors import ConfigError
 from lonplan.sim import runner
-from lonplan.sim.metrics import AGGREGATE_KEYS, EPISODE_KEYS
+from lonplan.sim.metrics import AGGREGATE_KEYS, EPISODE_KEYS, METRICS_FORMAT_VERSION
 from lonplan.sim.runner import METRICS_FILE, parse_shard, simulate
 from tests.sim.conftest import short_config
 
@@ -77,10 +77,14 @@ def test_workers_and_shards_fill_one_run(tmp_path):
     assert b.metrics["aggregate"]["episodes"] == 4
 
 
-def test_results_of_an_older_format_are_refused(run_dir, tmp_path):
+@pytest.mark.parametrize("older", ["format_1", "format_2"])
+def test_results_of_an_older_format_are_refused(run_dir, tmp_path, older):
     (tmp_path / "episodes").mkdir()
     result = json.loads(next((run_dir / "episodes").glob("*.json")).read_text())
-    del result["near_misses_lanes"]
+    assert result["format_version"] == METRICS_FORMAT_VERSION
+    del result["format_version"]  # formats 1 and 2 did not record it
+    if older == "format_1":
+        del result["near_misses_lanes"]
     (tmp_path / "episodes" / "old.json").write_text(json.dumps(result))
-    with pytest.raises(ConfigError, match="near_misses_lanes"):
+    with pytest.raises(ConfigError, match=f"metrics format {older[-1]}, "):
         runner.load_episodes(tmp_path)

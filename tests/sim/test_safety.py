@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from lonplan.geometry import arc_length
+from lonplan.sim.boxes import boxes_overlap
 from lonplan.sim.routes import LaneChain
 from lonplan.sim.safety import (
     CollisionType,
@@ -129,3 +130,39 @@ def test_oracle_mixture_spreads_along_the_heading_by_the_brackets():
     sigma_along = np.sqrt(mix.cov_m2[0, :, 0, 0])
     np.testing.assert_allclose(sigma_along, 3.0 * t[1:], atol=1e-3)  # the late offset is larger
     np.testing.assert_allclose(np.sqrt(mix.cov_m2[0, :, 1, 1]), 0.05)
+
+
+def _parked(center, heading, length=4.5, width=1.8):
+    return (
+        np.array([center], dtype=np.float64),
+        np.array([heading]),
+        np.zeros((1, 2)),
+        np.array([length]),
+        np.array([width]),
+    )
+
+
+def test_sdv_ttc_along_lanes_starts_from_the_sdv_heading():
+    # The SDV heads 15 degrees right of its lane; a parked car's rear is 0.3 m clear of its
+    # front-left corner. Turned onto the lane heading at once, the SDV's box would overlap
+    # the car now (TTC 0); starting from its own heading, it touches only as it turns in.
+    car = _parked((4.0, 1.5), 0.0, length=5.0)
+    sdv = (_straight_chain(), np.zeros(2), np.radians(-15.0), 5.0, 4.5, 1.8)
+    assert not boxes_overlap(*sdv[1:3], 4.5, 1.8, car[0], car[1], car[3], car[4])[0]
+    ttc = sdv_ttc(*sdv, *car)
+    assert 0.0 < ttc[0] < 1.0
+
+
+def test_sdv_ttc_moves_a_box_far_off_its_lanes_straight():
+    # Cutting across a junction, the SDV is 2.8 m right of the lane SUMO assigned it and
+    # 40 degrees off its heading, passing a parked bicycle 0.4 m clear: along the lane it
+    # would swing into the bicycle; not on the lane, it goes straight and passes it.
+    chain_h = np.radians(40.0)
+    start = np.array([-2.8 * -np.sin(chain_h), -2.8 * np.cos(chain_h)]) * -1.0
+    s = np.arange(-30.0, 60.0)
+    xy = start + s[:, None] * np.array([np.cos(chain_h), np.sin(chain_h)])
+    chain = LaneChain(("a",), xy, arc_length(xy), np.zeros(len(xy), dtype=np.int64))
+    bike = _parked((1.46, 2.07), np.radians(22.0), length=2.1, width=0.8)
+    sdv = (chain, np.zeros(2), 0.0, 2.6, 4.5, 1.8)
+    assert math.isinf(sdv_ttc(*sdv, *bike)[0])
+    assert math.isinf(sdv_ttc(None, *sdv[1:], *bike)[0])
