@@ -6,9 +6,10 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
   the SDV at fault / in all (:mod:`lonplan.sim.safety`);
 - ``distance_km``: distance the SDV drove; ``progress_m``: arc length along its route;
 - ``near_misses``: near-miss events (TTC < 1.5 s with an actor it does not touch);
-  ``near_miss_steps``: steps with one; ``min_ttc_s``: the smallest TTC, capped at the TTC
-  horizon (3 s: "no conflict within 3 s"). The TTC moves the SDV along its route lanes and
-  the actors at constant velocity (nuPlan's actor model); ``near_misses_lanes`` /
+  ``near_miss_events``: each one's time and actor; ``near_miss_steps``: steps with one;
+  ``min_ttc_s``: the smallest TTC, capped at the TTC horizon (3 s: "no conflict within
+  3 s"). The TTC moves the SDV along its route lanes and the actors at constant velocity
+  (nuPlan's actor model); ``near_misses_lanes`` / ``near_miss_lanes_events`` /
   ``near_miss_lanes_steps`` / ``min_ttc_lanes_s`` are the same with the actors along their
   route lanes too (a turning car follows its turn, instead of a tangent through the SDV);
 - ``comfort_step_share``: share of steps within every nuPlan comfort bound
@@ -64,9 +65,11 @@ EPISODE_KEYS: tuple[str, ...] = (
     "progress_m",
     "near_misses",
     "near_miss_steps",
+    "near_miss_events",
     "min_ttc_s",
     "near_misses_lanes",
     "near_miss_lanes_steps",
+    "near_miss_lanes_events",
     "min_ttc_lanes_s",
     "comfort_step_share",
     "comfortable",
@@ -136,6 +139,11 @@ def _r(x: float, nd: int = 4) -> float | None:
     return None if not math.isfinite(x) else round(float(x), nd)
 
 
+def _events_json(events: Sequence[tuple[str, float]]) -> list[dict[str, Any]]:
+    """Near-miss events (actor id, time) as JSON records."""
+    return [{"time_s": round(t, 3), "actor_id": vid} for vid, t in events]
+
+
 def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
     """The metrics of one episode as a JSON-serialisable dict (keys :data:`EPISODE_KEYS`)."""
     steps = len(trace.time_s)
@@ -160,9 +168,11 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "progress_m": round(float(trace.progress_m[-1]) if steps else 0.0, 3),
         "near_misses": len(trace.near_miss_events),
         "near_miss_steps": int(np.sum(trace.min_ttc_s < config.near_miss_ttc_s)),
+        "near_miss_events": _events_json(trace.near_miss_events),
         "min_ttc_s": round(min(min_ttc, config.ttc_horizon_s), 4),
         "near_misses_lanes": len(trace.near_miss_lanes_events),
         "near_miss_lanes_steps": int(np.sum(trace.min_ttc_lanes_s < config.near_miss_ttc_s)),
+        "near_miss_lanes_events": _events_json(trace.near_miss_lanes_events),
         "min_ttc_lanes_s": round(min(min_ttc_lanes, config.ttc_horizon_s), 4),
         "comfort_step_share": round(float(signals.comfortable.mean()) if steps else 1.0, 6),
         "comfortable": bool(signals.comfortable.all()),

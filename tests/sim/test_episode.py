@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -92,6 +94,21 @@ def test_episode_metrics_keys_and_values(constant_speed_trace):
     assert 0.0 <= m["comfort_step_share"] <= 1.0
     assert 0.0 <= m["min_ttc_s"] <= config.ttc_horizon_s
     assert m["distance_km"] > 0
+    assert len(m["near_miss_events"]) == m["near_misses"]
+    assert len(m["near_miss_lanes_events"]) == m["near_misses_lanes"]
+    # each event names its actor and time, for tracing it
+    traced = dataclasses.replace(
+        constant_speed_trace,
+        near_miss_events=(("7", 1.25), ("9", 1.5)),
+        near_miss_lanes_events=(("9", 1.5),),
+    )
+    m = episode_metrics(traced, config)
+    assert m["near_misses"] == 2 and m["near_misses_lanes"] == 1
+    assert m["near_miss_events"] == [
+        {"time_s": 1.25, "actor_id": "7"},
+        {"time_s": 1.5, "actor_id": "9"},
+    ]
+    assert m["near_miss_lanes_events"] == [{"time_s": 1.5, "actor_id": "9"}]
 
 
 def test_planner_episode_returns_a_trajectory_every_cycle(planner_trace, sumo_trace):
