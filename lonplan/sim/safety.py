@@ -19,13 +19,13 @@ its lateral offset; every other actor at its constant velocity and heading (nuPl
 model), or, given their route lanes, along them as the SDV does (a turning car then follows
 its turn instead of its tangent). Along lanes a box starts at its own pose: its heading
 joins the lanes' within ``HEADING_BLEND_S``, so the TTC is 0 only for boxes that touch now;
-a box heading more than ``CHAIN_HEADING_GATE_RAD`` off its lanes is not on them (a lane
-that SUMO assigns while the car cuts across a junction) and moves straight along its
-heading. The TTC with an actor is the first touching time within
-``horizon_s`` (sampled every 0.1 s, refined by bisection). As in nuPlan, actors behind the
-SDV's rear axle are skipped, and so is a stopped SDV. A *near miss* is a step whose TTC
-with some actor is below the threshold (1.5 s) while the two do not touch; a near-miss
-event is the first such step with an actor.
+a box whose center lies more than ``CHAIN_OFFSET_GATE_M`` beside its lanes is not on them
+(a lane that SUMO assigns while the car cuts across a junction, or the target lane of a
+lane change just begun) and moves straight along its heading. The TTC with an actor is the
+first touching time within ``horizon_s`` (sampled every 0.1 s, refined by bisection). As
+in nuPlan, actors behind the SDV's rear axle are skipped, and so is a stopped SDV. A *near
+miss* is a step whose TTC with some actor is below the threshold (1.5 s) while the two do
+not touch; a near-miss event is the first such step with an actor.
 
 Drivable area: each of the step's SDV box corners must lie within ``DRIVABLE_TOLERANCE_M``
 of a lane polygon or a drivable-area polygon of the map.
@@ -56,13 +56,14 @@ FRONT_BUMPER_DEPTH_M = 0.1
 DRIVABLE_TOLERANCE_M = 0.1
 HEADING_BLEND_S = 1.0
 """Along lanes, a box's heading goes linearly from its own to the lanes' within this time."""
-CHAIN_HEADING_GATE_RAD = np.radians(30.0)
-"""A box heading further than this off its lanes (at its projection) is not following them.
+CHAIN_OFFSET_GATE_M = 1.8
+"""A box whose center is further than this beside its lanes (half a lane) is not on them.
 
-Lane following, lane changes included, stays well within it; the cases above it seen in
-the closed loop were a lane that SUMO assigned in a junction while the car cut across
-(40 degrees off, 2.8 m beside the lane): moved along that lane, the box swung round by
-the whole difference at once and "touched" a parked bicycle it passed 0.4 m clear.
+The cases seen in the closed loop: a lane that SUMO assigned in a junction while the car
+cut across it, 2.5-3.3 m beside the lane and 35-40 degrees off its heading; moved along
+that lane, the box swung round at once and "touched" a parked bicycle it passed 0.4 m
+clear (TTC 0). The heading alone does not tell: a car in a tight turn heads up to 36
+degrees off the coarse polyline of its junction lane, 1.2 m from it, and follows it.
 """
 
 BoolArray = npt.NDArray[np.bool_]
@@ -282,15 +283,15 @@ def _along_lanes(
 
     From the projection of ``center_m``, at a constant speed, keeping the lateral offset;
     the heading starts at ``heading_rad`` and joins the chain's within ``HEADING_BLEND_S``.
-    None where there is no chain or the box heads more than ``CHAIN_HEADING_GATE_RAD`` off it.
+    None where there is no chain or the box lies more than ``CHAIN_OFFSET_GATE_M`` beside it.
     """
     if chain is None or len(chain.stations_s_m) < 2:
         return None
     s0, l0 = project_on_polyline(chain.centerline_m, chain.stations_s_m, center_m)
+    if abs(l0) > CHAIN_OFFSET_GATE_M:
+        return None
     centers, headings = along_chain(chain, np.asarray(s0 + speed_mps * t_s, np.float64), l0)
     off = (heading_rad - headings[0] + np.pi) % (2.0 * np.pi) - np.pi
-    if abs(off) > CHAIN_HEADING_GATE_RAD:
-        return None
     return centers, headings + off * np.clip(1.0 - t_s / HEADING_BLEND_S, 0.0, 1.0)
 
 

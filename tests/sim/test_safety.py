@@ -90,9 +90,11 @@ def test_sdv_ttc_along_a_turning_route():
     assert np.isfinite(along[0]) and math.isinf(straight[0])
 
 
-def test_sdv_ttc_moves_a_turning_car_along_its_lanes():
+@pytest.mark.parametrize("heading_off_deg", [0.0, 35.0])
+def test_sdv_ttc_moves_a_turning_car_along_its_lanes(heading_off_deg):
     # A car heads south towards the SDV's road and turns left onto a road 6 m beside it:
     # at constant velocity it crosses the SDV's path, along its lanes it never comes close.
+    # Heading 35 degrees off its lane (a coarse junction polyline) it still follows it.
     theta = np.linspace(np.pi, 1.5 * np.pi, 31)
     arc = np.stack([26.0 + 6.0 * np.cos(theta), 12.0 + 6.0 * np.sin(theta)], 1)
     east = np.stack([26.0 + np.arange(1, 60.0), np.full(59, 6.0)], 1)
@@ -100,7 +102,7 @@ def test_sdv_ttc_moves_a_turning_car_along_its_lanes():
     turn = LaneChain(("t",), xy, arc_length(xy), np.zeros(len(xy), dtype=np.int64))
     car = (
         np.array([[20.0, 12.0]]),
-        np.array([-np.pi / 2]),
+        np.array([np.radians(-90.0 + heading_off_deg)]),
         np.array([[0.0, -8.0]]),
         np.array([4.5]),
         np.array([1.8]),
@@ -153,7 +155,7 @@ def test_sdv_ttc_along_lanes_starts_from_the_sdv_heading():
     assert 0.0 < ttc[0] < 1.0
 
 
-def test_sdv_ttc_moves_a_box_far_off_its_lanes_straight():
+def test_sdv_ttc_moves_a_box_far_beside_its_lanes_straight():
     # Cutting across a junction, the SDV is 2.8 m right of the lane SUMO assigned it and
     # 40 degrees off its heading, passing a parked bicycle 0.4 m clear: along the lane it
     # would swing into the bicycle; not on the lane, it goes straight and passes it.
