@@ -50,7 +50,7 @@ from lonplan.sim.episode import EpisodeTrace, SimConfig
 
 METRICS_FORMAT_VERSION = 3
 """2: the lane-following TTC's near misses (``near_misses_lanes`` ...) added; 3: along
-lanes, the TTC starts each box at its own heading and moves a box far off its lanes
+lanes, the TTC starts each box at its own heading and moves a box far beside its lanes
 straight (:mod:`lonplan.sim.safety`); every episode result carries ``format_version``."""
 
 EPISODE_KEYS: tuple[str, ...] = (

@@ -234,10 +234,12 @@ def sdv_ttc(
 ) -> FloatArray:
     """(A,) TTC of the SDV with each other actor (inf: none within the horizon, or skipped).
 
-    The SDV moves along ``chain`` (straight along its heading where there is none) at its
-    current speed; so does each other actor along its entry of ``other_chains`` (at its
-    speed, keeping its offset), and at its constant velocity where it has none. Actors
-    behind its rear axle, and all actors while the SDV is stopped, get inf.
+    The SDV moves along ``chain`` (straight along its heading where there is none, or it
+    is not on it) at its current speed; so does each other actor along its entry of
+    ``other_chains`` (at its speed, keeping its offset), and at its constant velocity where
+    it has none or is not on it. Along a chain a box starts at its own heading (see the
+    module docstring). Actors behind its rear axle, and all actors while the SDV is
+    stopped, get inf.
     """
     a = len(other_center_m)
     out = np.full(a, np.inf)
