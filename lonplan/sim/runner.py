@@ -19,11 +19,13 @@ Shards: ``shard = (i, n)`` runs the episodes whose index is ``i`` modulo ``n`` (
 n``), so that ``n`` machines or processes can share a run folder. ``workers > 1`` runs
 episodes in a spawn-safe process pool (each worker runs its own SUMO: libsumo holds one
 simulation per process); scripts calling this with ``workers > 1`` should guard their entry
-point with ``if __name__ == "__main__":``.
+point with ``if __name__ == "__main__":``. Episodes run on one torch thread, in the workers
+and in the calling process alike, so that the results do not depend on ``workers``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import os
@@ -174,17 +176,40 @@ def _jobs(
     cache = None if inputs_cache is None else str(Path(inputs_cache).resolve())
     jobs = [(config, k, str(out), k == strip_episode, cache) for k in todo]
     if workers == 1 or len(jobs) <= 1:
-        for job in jobs:
-            yield _episode_job(job)
+        with _one_torch_thread():
+            for job in jobs:
+                yield _episode_job(job)
         return
     context = multiprocessing.get_context("spawn")
     with context.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
         yield from pool.imap_unordered(_episode_job, jobs)
 
 
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """Run torch on one thread inside, the caller's thread count restored after.
+
+    Episodes run on one torch thread wherever they run: the float sums of a prediction
+    differ with the thread count, and a closed loop amplifies them (LON, episode 49 of the
+    spider run: 125.7 m of progress on one thread, 138.9 m on two), so that a run's results
+    must not depend on ``workers``.
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _init_worker() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)  # as in the calling process (see _one_torch_thread)
 
 
 def _episode_job(job: tuple[SimConfig, int, str, bool, str | None]) -> tuple[str, str, float]:

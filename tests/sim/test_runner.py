@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 
@@ -88,3 +89,18 @@ def test_results_of_an_older_format_are_refused(run_dir, tmp_path, older):
     (tmp_path / "episodes" / "old.json").write_text(json.dumps(result))
     with pytest.raises(ConfigError, match=f"metrics format {older[-1]}, "):
         runner.load_episodes(tmp_path)
+
+
+def test_episodes_run_on_one_torch_thread_and_the_callers_count_is_restored(monkeypatch):
+    import torch
+
+    seen = []
+    monkeypatch.setattr(runner, "_episode_job", lambda job: seen.append(torch.get_num_threads()))
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        list(runner._jobs(short_config(), Path("unused"), [0, 1], 1, None, None))
+        assert seen == [1, 1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
