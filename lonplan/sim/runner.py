@@ -191,8 +191,8 @@ def _one_torch_thread() -> Iterator[None]:
 
     Episodes run on one torch thread wherever they run: the float sums of a prediction
     differ with the thread count, and a closed loop amplifies them (LON, episode 49 of the
-    spider run: 125.7 m of progress on one thread, 138.9 m on two), so that a run's results
-    must not depend on ``workers``.
+    spider run: 125.7 m of progress on one thread, 138.9 m on two); on one thread
+    everywhere, a run's results do not depend on ``workers``.
     """
     import torch
 
