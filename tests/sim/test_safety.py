@@ -145,8 +145,8 @@ def _parked(center, heading, length=4.5, width=1.8):
 
 
 def test_sdv_ttc_along_lanes_starts_from_the_sdv_heading():
-    # The SDV heads 15 degrees right of its lane; a parked car's rear is 0.3 m clear of its
-    # front-left corner. Turned onto the lane heading at once, the SDV's box would overlap
+    # The SDV heads 15 degrees right of its lane; a parked car's rear is 0.07 m clear of its
+    # left side. Turned onto the lane heading at once, the SDV's box would overlap
     # the car now (TTC 0); starting from its own heading, it touches only as it turns in.
     car = _parked((4.0, 1.5), 0.0, length=5.0)
     sdv = (_straight_chain(), np.zeros(2), np.radians(-15.0), 5.0, 4.5, 1.8)
@@ -160,7 +160,7 @@ def test_sdv_ttc_moves_a_box_far_beside_its_lanes_straight():
     # 40 degrees off its heading, passing a parked bicycle 0.4 m clear: along the lane it
     # would swing into the bicycle; not on the lane, it goes straight and passes it.
     chain_h = np.radians(40.0)
-    start = np.array([-2.8 * -np.sin(chain_h), -2.8 * np.cos(chain_h)]) * -1.0
+    start = 2.8 * np.array([-np.sin(chain_h), np.cos(chain_h)])  # the lane's left normal
     s = np.arange(-30.0, 60.0)
     xy = start + s[:, None] * np.array([np.cos(chain_h), np.sin(chain_h)])
     chain = LaneChain(("a",), xy, arc_length(xy), np.zeros(len(xy), dtype=np.int64))
