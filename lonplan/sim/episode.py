@@ -12,9 +12,12 @@ Timeline of episode ``i`` (all at SUMO's 0.1 s step):
    SDV calmly, within the planner's limits (``sdv_accel_mps2``, ``sdv_decel_mps2``, no
    driver imperfection, speed factor 1). The handover waits, up to ``handover_wait_s``, until
    the whole SDV is on a lane outside a junction with ``handover_lane_left_s`` of driving
-   left on it (:meth:`SumoWorld.sdv_clear_of_junctions`): handed over inside a sharp
-   junction turn, or just before one at speed, the driver would inherit a state that no
-   comfortable plan continues.
+   left on it (:meth:`SumoWorld.sdv_clear_of_junctions`) and no actor is within
+   ``handover_min_ttc_s`` of it by either TTC of :mod:`lonplan.sim.safety`: handed over
+   inside a sharp junction turn, just before one at speed, or a second from a crossing car,
+   the driver would inherit a state that no comfortable plan continues (and its near miss
+   or collision would be SUMO's). Where the wait runs out, the SDV is handed over as it is,
+   and the episode's result says so (``handover_safe``).
 4. ``duration_s`` seconds driven by the driver: every ``plan_period_s`` (0.2 s, 5 Hz) the
    scene is built from the buffer and the SDV's route lanes from its SUMO route, the driver
    plans, and at every 0.1 s step the SDV is moved to the plan's pose 0.1 s later
@@ -105,8 +108,10 @@ class SimConfig:
             (the planner's ``a_max`` and a comfortable deceleration).
         handover_lane_left_s: the handover needs the whole SDV outside junctions and this
             many seconds (at its speed, and 10 m at least) of its lane left ahead of it.
-        handover_wait_s: the longest wait for such a place after the history; then the
-            SDV is handed over wherever it is.
+        handover_min_ttc_s: the handover also needs both TTCs (constant velocity and along
+            lanes) to every actor to be at least this.
+        handover_wait_s: the longest wait for such a place and moment after the history;
+            then the SDV is handed over wherever it is.
         route_lookahead_m: length of the route lanes handed to the planner.
         drivers: SUMO driver profile (``assertive`` or ``datagen``).
         plan_preset: the planner's config preset.
@@ -133,7 +138,8 @@ class SimConfig:
     sdv_accel_mps2: float = 2.0
     sdv_decel_mps2: float = 3.5
     handover_lane_left_s: float = 2.0
-    handover_wait_s: float = 10.0
+    handover_min_ttc_s: float = 1.5
+    handover_wait_s: float = 20.0
     route_lookahead_m: float = 250.0
     drivers: str = "assertive"
     plan_preset: str = "default"
@@ -166,7 +172,12 @@ class SimConfig:
                 raise ConfigError(f"{name} must be a multiple of {STEP_S} s and >= 0, got {value}")
         if self.plan_period_s <= 0 or self.duration_s <= 0:
             raise ConfigError("plan_period_s and duration_s must be > 0")
-        for name in ("sdv_accel_mps2", "sdv_decel_mps2", "handover_lane_left_s"):
+        for name in (
+            "sdv_accel_mps2",
+            "sdv_decel_mps2",
+            "handover_lane_left_s",
+            "handover_min_ttc_s",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be > 0, got {value}")
@@ -203,6 +214,7 @@ class SimConfig:
             "sdv_accel_mps2": self.sdv_accel_mps2,
             "sdv_decel_mps2": self.sdv_decel_mps2,
             "handover_lane_left_s": self.handover_lane_left_s,
+            "handover_min_ttc_s": self.handover_min_ttc_s,
             "handover_wait_s": self.handover_wait_s,
         }
 
@@ -289,6 +301,9 @@ class EpisodeTrace:
         motions: (T,) the motion followed at each step (None under SUMO's control).
         ended: ``"duration"`` or ``"route_end"``.
         sumo_collisions: collisions SUMO logged among all vehicles (SDV included).
+        handover_wait_s: how long the handover waited after the history.
+        handover_safe: whether the SDV was handed over at a safe place and moment (False:
+            the wait ran out, see :class:`SimConfig`).
         timings_s: wall time of the phases (build, warmup, loop, total) and the CPU
             seconds of the episode (``cpu``: this process and SUMO's tools, independent of
             how busy the machine is).
@@ -318,6 +333,8 @@ class EpisodeTrace:
     sumo_collisions: int
     timings_s: dict[str, float] = field(repr=False)
     lane_map: LaneMap = field(repr=False)
+    handover_wait_s: float = 0.0
+    handover_safe: bool = True
 
 
 def run_episode(
@@ -421,19 +438,25 @@ def _run(
         for _ in range(history.max_steps - 1):
             history.push(world.snapshot())
             world.step()
-        for _ in range(round(config.handover_wait_s / STEP_S)):
+        waited, safe = 0, False
+        while True:
             if not world.sdv_present():
                 raise SimulationError(f"episode {episode_id}: the SDV left before the handover")
-            if world.sdv_clear_of_junctions(config.handover_lane_left_s):
+            snap = world.snapshot()
+            safe = _safe_to_hand_over(world, snap, config)
+            if safe or waited == round(config.handover_wait_s / STEP_S):
                 break
-            history.push(world.snapshot())
+            history.push(snap)
             world.step()
+            waited += 1
         warmed = time.perf_counter()
         trace = _drive(config, world, history, driver, drivable, episode_id, kinds)
         world.close()
     done = time.perf_counter()
     return _with(
         trace,
+        handover_wait_s=round(waited * STEP_S, 1),
+        handover_safe=safe,
         sumo_collisions=collision_log_count(collision_log),
         timings_s={
             "build": round(built - started, 3),
@@ -442,6 +465,39 @@ def _run(
             "total": round(done - started, 3),
         },
     )
+
+
+def _safe_to_hand_over(world: SumoWorld, snap: Snapshot, config: SimConfig) -> bool:
+    """Whether the SDV may be handed over now (``snap``): clear of junctions, no actor close.
+
+    Both TTCs (constant velocity and along lanes), on the route lanes that the first
+    planning cycle would get, must be at least ``handover_min_ttc_s`` for every actor.
+    """
+    if not world.sdv_clear_of_junctions(config.handover_lane_left_s):
+        return False
+    route = world.lane_chain(
+        snap.ids[0], snap.lane_ids[0], int(snap.route_index[0]), config.route_lookahead_m
+    )
+    return all(
+        float(ttc.min(initial=np.inf)) >= config.handover_min_ttc_s
+        for ttc in _step_ttcs(world, snap, route, config)
+    )
+
+
+def _step_ttcs(
+    world: SumoWorld, snap: Snapshot, route: LaneChain | None, config: SimConfig
+) -> tuple[FloatArray, FloatArray]:
+    """The SDV's TTC (A,) with each other actor of ``snap``: at constant velocity, and along
+    the actors' route lanes (the SDV along ``route`` in both)."""
+    o = slice(1, None)
+    args = (
+        route, snap.center_m[0], float(snap.heading_rad[0]), float(snap.speed_mps[0]),
+        float(snap.length_m[0]), float(snap.width_m[0]),
+        snap.center_m[o], snap.heading_rad[o], snap.velocity_mps[o],
+        snap.length_m[o], snap.width_m[o], config.ttc_horizon_s,
+    )  # fmt: skip
+    lanes = _actor_chains(world, snap, config.ttc_horizon_s)
+    return sdv_ttc(*args), sdv_ttc(*args, other_chains=lanes)
 
 
 def _with(trace: EpisodeTrace, **changes: object) -> EpisodeTrace:
@@ -596,16 +652,8 @@ def _drive(
             )
         touching = {ids[j] for j in np.flatnonzero(hits)}
         seen = set(ids)
-        ttc = sdv_ttc(
-            route, center, heading, speed, length, width,
-            oc, oh, snap.velocity_mps[others], ol, ow, config.ttc_horizon_s,
-        )  # fmt: skip
+        ttc, ttc_lanes = _step_ttcs(world, snap, route, config)
         near_cv.update(ids, np.where(hits, np.inf, ttc), now)
-        ttc_lanes = sdv_ttc(
-            route, center, heading, speed, length, width,
-            oc, oh, snap.velocity_mps[others], ol, ow, config.ttc_horizon_s,
-            other_chains=_actor_chains(world, snap, config.ttc_horizon_s),
-        )  # fmt: skip
         near_lanes.update(ids, np.where(hits, np.inf, ttc_lanes), now)
         times.append(now)
         xys.append(center)

@@ -21,6 +21,8 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
   ``solve_cpu_s`` (the same solves' CPU time: their cost, which SUMO and parallel episodes
   on the same cores do not inflate) and ``cycle_time_s`` (whole cycle: prediction, cost
   map, plan);
+- ``handover_wait_s`` / ``handover_safe``: how long the handover waited for a safe place and
+  moment, and whether it found one (:class:`~lonplan.sim.episode.SimConfig`);
 - ``trace``: the SDV's executed states at 10 Hz (time, x, y, heading, speed, longitudinal
   acceleration, smallest TTC) and each cycle's status, for figures and checks.
 
@@ -48,10 +50,11 @@ from lonplan.datagen.traffic import STEP_S
 from lonplan.sim.comfort import CHANNELS, comfort_signals
 from lonplan.sim.episode import EpisodeTrace, SimConfig
 
-METRICS_FORMAT_VERSION = 3
+METRICS_FORMAT_VERSION = 4
 """2: the lane-following TTC's near misses (``near_misses_lanes`` ...) added; 3: along
 lanes, the TTC starts each box at its own heading and moves a box far beside its lanes
-straight (:mod:`lonplan.sim.safety`); every episode result carries ``format_version``."""
+straight (:mod:`lonplan.sim.safety`); every episode result carries ``format_version``;
+4: the handover also waits for both TTCs to clear (``handover_wait_s``, ``handover_safe``)."""
 
 EPISODE_KEYS: tuple[str, ...] = (
     "episode_id",
@@ -83,6 +86,8 @@ EPISODE_KEYS: tuple[str, ...] = (
     "solve_cpu_s",
     "cycle_time_s",
     "sumo_collisions",
+    "handover_wait_s",
+    "handover_safe",
     "timings_s",
     "trace",
 )
@@ -116,6 +121,7 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "near_misses_lanes",
     "near_misses_lanes_per_km",
     "min_ttc_lanes_s_median",
+    "unsafe_handovers",
     "progress_m_mean",
     "comfort_step_share",
     "comfortable_episode_share",
@@ -186,6 +192,8 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "solve_cpu_s": [round(c.solve_cpu_s, 6) for c in cycles if c.solve_cpu_s is not None],
         "cycle_time_s": [round(c.cycle_time_s, 6) for c in cycles],
         "sumo_collisions": trace.sumo_collisions,
+        "handover_wait_s": trace.handover_wait_s,
+        "handover_safe": trace.handover_safe,
         "timings_s": dict(trace.timings_s),
         "trace": {
             "time_s": np.round(trace.time_s, 2).tolist(),
@@ -241,6 +249,7 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "near_misses_lanes": total("near_misses_lanes"),
         "near_misses_lanes_per_km": per_km("near_misses_lanes"),
         "min_ttc_lanes_s_median": _r(float(np.median(ttc_lanes))) if n else None,
+        "unsafe_handovers": sum(not e["handover_safe"] for e in episodes),
         "progress_m_mean": _r(float(np.mean([e["progress_m"] for e in episodes])), 3)
         if n
         else None,

@@ -176,3 +176,20 @@ def test_only_contacts_the_driver_made_are_collision_events():
     # at the handover nothing was seen before: no contact there is the driver's
     assert _collision_events(ids, hits, touching=set(), seen=set()) == []
     assert _collision_events(ids, np.zeros(3, bool), touching=set(), seen=set(ids)) == []
+
+
+def test_the_handover_waits_until_no_actor_is_within_the_ttc_threshold(inputs_cache):
+    # Episode 8 of the spider comparison (seed 7): clear of junctions at once, but SUMO
+    # hands over its SDV braking 1.49 s (TTC) behind a car; the wait lets the gap open.
+    from lonplan.sim.episode import run_episode
+
+    config = SimConfig(network="spider", seed=7, predictor="sumo", duration_s=0.5)
+    trace = run_episode(config, 8, inputs_cache=inputs_cache)
+    assert trace.handover_safe and 0.0 < trace.handover_wait_s < 2.0
+    assert trace.min_ttc_s[0] >= 1.5 and trace.min_ttc_lanes_s[0] >= 1.5
+    at_once = dataclasses.replace(config, handover_min_ttc_s=0.1)
+    trace = run_episode(at_once, 8, inputs_cache=inputs_cache)
+    assert trace.handover_safe and trace.handover_wait_s == 0.0
+    assert trace.min_ttc_s[0] < 1.5
+    with pytest.raises(ConfigError, match="handover_min_ttc_s"):
+        SimConfig(handover_min_ttc_s=-1.0)

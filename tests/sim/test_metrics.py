@@ -12,7 +12,7 @@ from lonplan.sim.metrics import (
 )
 
 
-def _episode(i, collisions, km, progress, ttc=3.0):
+def _episode(i, collisions, km, progress, ttc=3.0, handover_safe=True):
     return {
         "episode_id": f"e{i}", "steps": 201, "at_fault_collisions": collisions,
         "collisions": collisions, "distance_km": km, "progress_m": progress, "near_misses": 0,
@@ -22,6 +22,7 @@ def _episode(i, collisions, km, progress, ttc=3.0):
         "drivable_violation_steps": 0,
         "plan_cycles": 100, "fallback_cycles": 1, "cycles_with_trajectory": 100,
         "solve_time_s": [0.001, 0.002], "cycle_time_s": [0.1], "timings_s": {"total": 10.0},
+        "handover_wait_s": 0.0, "handover_safe": handover_safe,
         "format_version": METRICS_FORMAT_VERSION,
     }  # fmt: skip
 
@@ -35,11 +36,12 @@ def test_ratio_of_sums_and_paired_differences():
 
 
 def test_aggregate_pools_over_episodes():
-    agg = aggregate([_episode(0, 1, 0.2, 150.0), _episode(1, 0, 0.3, 250.0, 1.0)])
+    agg = aggregate([_episode(0, 1, 0.2, 150.0), _episode(1, 0, 0.3, 250.0, 1.0, False)])
     assert agg["at_fault_collisions_per_km"] == pytest.approx(2.0)
     assert agg["progress_m_mean"] == 200.0 and agg["min_ttc_s_min"] == 1.0
     assert agg["near_misses_lanes_per_km"] == pytest.approx(2.0)
     assert agg["fallback_rate"] == 0.01 and agg["solve_time_s_p50"] == pytest.approx(0.0015)
+    assert agg["unsafe_handovers"] == 1
 
 
 def test_compare_pairs_common_episodes_and_prints_a_table():
