@@ -487,8 +487,11 @@ def _safe_to_hand_over(world: SumoWorld, snap: Snapshot, config: SimConfig) -> b
 def _step_ttcs(
     world: SumoWorld, snap: Snapshot, route: LaneChain | None, config: SimConfig
 ) -> tuple[FloatArray, FloatArray]:
-    """The SDV's TTC (A,) with each other actor of ``snap``: at constant velocity, and along
-    the actors' route lanes (the SDV along ``route`` in both)."""
+    """The SDV's TTCs (A,) with each other actor of ``snap``: (constant velocity, lanes).
+
+    The actors at constant velocity, then along their route lanes; the SDV along ``route``
+    in both.
+    """
     o = slice(1, None)
     args = (
         route, snap.center_m[0], float(snap.heading_rad[0]), float(snap.speed_mps[0]),
