@@ -489,7 +489,9 @@ class Planner:
         )
         half_w = ego.width_m / 2 + cfg.speed.corridor_margin_m
         skip = frozenset({scene.sdv_id or "", *(a.actor_id for a in statics)})
-        footprints = st_footprints(ego_path, cost_map.trajectories, times, half_w, skip)
+        footprints = st_footprints(
+            ego_path, cost_map.trajectories, times, half_w, skip, ego_length_m=ego.length_m
+        )
         reach = _reach(v0, a0, cfg, len(times))
         sb = speed_bounds(
             footprints,

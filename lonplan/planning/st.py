@@ -3,7 +3,9 @@
 Footprints. For each timed trajectory (``CostMap.trajectories``) and each speed QP time t,
 the actor's box (its length and width, at its interpolated pose) is expressed in the ego
 path's Frenet frame (its corners' arc length and offset) and clipped to the ego's corridor
-``|l| <= w_ego/2 + corridor_margin``; the clipped polygon's range of arc length is the
+``|l| <= w_ego/2 + corridor_margin``, widened in curves on the outer side by what the ego's
+corners sweep beyond it (0.4 m for a 4.6 m car at R = 6 m: a car passing a turning ego
+there is in its way); the clipped polygon's range of arc length is the
 footprint ``[s_lo(t), s_hi(t)]`` (empty when the box misses the corridor). The early and
 late profiles of a trajectory (its timing brackets) are projected the same way and joined
 (the hull of the intervals at each t), so that the uncertain timing widens the footprint
@@ -98,6 +100,31 @@ class EgoPath:
         off = -d[:, 0] * s + d[:, 1] * c
         return arc.reshape(pts.shape[:-1]), off.reshape(pts.shape[:-1])
 
+    def swept_widening(self, length_m: float, half_width_m: float) -> tuple[FloatArray, FloatArray]:
+        """(left, right) (n,): how far a box centered on the path sweeps past the strip.
+
+        The box is ``length_m`` long, the strip ``half_width_m`` to either side, per knot.
+
+        A box tangent to a curve of radius R reaches ``hypot(R + w/2, L/2) - (R + w/2)``
+        beyond the strip on the outer side of the curve (its front and rear corners), and
+        stays within it on the inner side; taken as the largest over the knots within
+        ``L/2`` along the path, since the box spans them.
+        """
+        n = len(self.arc_m)
+        if n < 3 or length_m <= 0:
+            return np.zeros(n), np.zeros(n)
+        kappa = np.gradient(np.unwrap(self.heading_rad), self.arc_m)
+        radius = 1.0 / np.maximum(np.abs(kappa), 1e-9)
+        outer = np.hypot(radius + half_width_m, length_m / 2) - (radius + half_width_m)
+        left, right = np.where(kappa < 0, outer, 0.0), np.where(kappa > 0, outer, 0.0)
+        step = float(np.median(np.diff(self.arc_m)))
+        k = max(1, int(np.ceil(length_m / 2 / max(step, 1e-6))))
+        window = np.lib.stride_tricks.sliding_window_view
+        pad = (k, k)
+        left = window(np.pad(left, pad, mode="edge"), 2 * k + 1).max(axis=1)
+        right = window(np.pad(right, pad, mode="edge"), 2 * k + 1).max(axis=1)
+        return left, right
+
 
 @dataclass(frozen=True, eq=False)
 class STFootprint:
@@ -139,14 +166,18 @@ def _poses(traj: TimedTrajectory, times_s: FloatArray) -> tuple[FloatArray, Floa
 
 
 def _clip_to_strip(
-    s: FloatArray, off: FloatArray, half_width_m: float
+    s: FloatArray, off: FloatArray, right_m: FloatArray, left_m: FloatArray
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
-    """Arc-length range (T,) of convex quads (T,4) clipped to ``|offset| <= half_width``."""
-    inside = np.abs(off) <= half_width_m
+    """Arc-length range (Q,) of convex quads (Q,4) clipped to ``-right <= offset <= left``.
+
+    ``right_m`` and ``left_m`` (Q,): the strip's sides for each quad.
+    """
+    right_m, left_m = np.asarray(right_m)[:, None], np.asarray(left_m)[:, None]
+    inside = (off >= -right_m) & (off <= left_m)
     lo = np.where(inside, s, np.inf).min(axis=1)
     hi = np.where(inside, s, -np.inf).max(axis=1)
     s1, o1 = np.roll(s, -1, axis=1), np.roll(off, -1, axis=1)
-    for c in (-half_width_m, half_width_m):
+    for c in (-right_m, left_m):
         crosses = (off - c) * (o1 - c) < 0
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = (c - off) / (o1 - off)
@@ -163,6 +194,7 @@ def st_footprints(
     times_s: FloatArray,
     half_width_m: float,
     skip: frozenset[str] = frozenset(),
+    ego_length_m: float = 0.0,
 ) -> list[STFootprint]:
     """Footprints of every trajectory that meets the ego's corridor (see the module docstring).
 
@@ -172,6 +204,8 @@ def st_footprints(
         times_s: (T,) the speed QP's times from 0.
         half_width_m: half width of the ego's corridor (its half width plus the margin).
         skip: actor ids left out (the SDV, static actors handled as bounds or fences).
+        ego_length_m: the ego's length; in curves the corridor widens on the outer side by
+            what its corners sweep (:meth:`EgoPath.swept_widening`). 0: a straight strip.
     """
     n = len(times_s)
     dt = float(times_s[1] - times_s[0]) if n > 1 else 0.1
@@ -198,7 +232,13 @@ def st_footprints(
     xy_a, heading_a, valid_a = np.stack(xy), np.stack(heading), np.stack(valid)
     sizes = np.asarray(size)
     dist, _ = path._tree.query(xy_a.reshape(-1, 2))
-    radius = np.hypot(sizes[:, 0], sizes[:, 1]) / 2 + half_width_m + 1.0
+    widen_left, widen_right = path.swept_widening(ego_length_m, half_width_m)
+    radius = (
+        np.hypot(sizes[:, 0], sizes[:, 1]) / 2
+        + half_width_m
+        + max(float(widen_left.max(initial=0.0)), float(widen_right.max(initial=0.0)))
+        + 1.0
+    )
     near = valid_a & (np.asarray(dist).reshape(valid_a.shape) <= radius[:, None])
     lo = np.full((len(owners), n), np.inf)
     hi = np.full((len(owners), n), -np.inf)
@@ -211,7 +251,10 @@ def st_footprints(
             sizes[p_idx, 1, None],
         )
         s, off = path.project(corners)
-        p_lo, p_hi, hit = _clip_to_strip(s, off, half_width_m)
+        s_mid = s.mean(axis=1)
+        left = half_width_m + np.interp(s_mid, path.arc_m, widen_left)
+        right = half_width_m + np.interp(s_mid, path.arc_m, widen_right)
+        p_lo, p_hi, hit = _clip_to_strip(s, off, right, left)
         hit &= (p_hi >= -path.length_m) & (p_lo <= path.length_m)
         owner = np.asarray(rows)[p_idx[hit]]
         np.minimum.at(lo, (owner, t_idx[hit]), p_lo[hit])

@@ -249,8 +249,9 @@ def plan_footprints(
         if track.valid[t] and track.speed_mps[t] < config.path.static_speed_mps
     }
     skip = frozenset({result.sdv_id, *static})
-    half_w = scene.track(result.sdv_id).width_m / 2 + config.speed.corridor_margin_m
-    return st_footprints(ego_path, trajectories, times, half_w, skip)
+    sdv = scene.track(result.sdv_id)
+    half_w = sdv.width_m / 2 + config.speed.corridor_margin_m
+    return st_footprints(ego_path, trajectories, times, half_w, skip, ego_length_m=sdv.length_m)
 
 
 def _draw_occupancy(ax: Axes, cost_map: CostMap) -> None:
