@@ -4,8 +4,8 @@ Footprints. For each timed trajectory (``CostMap.trajectories``) and each speed 
 the actor's box (its length and width, at its interpolated pose) is expressed in the ego
 path's Frenet frame (its corners' arc length and offset) and clipped to the ego's corridor
 ``|l| <= w_ego/2 + corridor_margin``, widened in curves on the outer side by what the ego's
-corners sweep beyond it (0.4 m for a 4.6 m car at R = 6 m: a car passing a turning ego
-there is in its way); the clipped polygon's range of arc length is the
+corners sweep beyond it (0.36 m for a 4.6 m car and a 1.2 m half width at R = 6 m: a car
+passing a turning ego there is in its way); the clipped polygon's range of arc length is the
 footprint ``[s_lo(t), s_hi(t)]`` (empty when the box misses the corridor). The early and
 late profiles of a trajectory (its timing brackets) are projected the same way and joined
 (the hull of the intervals at each t), so that the uncertain timing widens the footprint
