@@ -52,6 +52,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 from scipy.spatial import cKDTree
 
 from lonplan.geometry import FloatArray, box_corners
@@ -118,12 +119,11 @@ class EgoPath:
         outer = np.hypot(radius + half_width_m, length_m / 2) - (radius + half_width_m)
         left, right = np.where(kappa < 0, outer, 0.0), np.where(kappa > 0, outer, 0.0)
         step = float(np.median(np.diff(self.arc_m)))
-        k = max(1, int(np.ceil(length_m / 2 / max(step, 1e-6))))
-        window = np.lib.stride_tricks.sliding_window_view
-        pad = (k, k)
-        left = window(np.pad(left, pad, mode="edge"), 2 * k + 1).max(axis=1)
-        right = window(np.pad(right, pad, mode="edge"), 2 * k + 1).max(axis=1)
-        return left, right
+        size = 2 * max(1, int(np.ceil(length_m / 2 / max(step, 1e-6)))) + 1
+        return (
+            maximum_filter1d(left, size, mode="nearest"),
+            maximum_filter1d(right, size, mode="nearest"),
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -233,12 +233,8 @@ def st_footprints(
     sizes = np.asarray(size)
     dist, _ = path._tree.query(xy_a.reshape(-1, 2))
     widen_left, widen_right = path.swept_widening(ego_length_m, half_width_m)
-    radius = (
-        np.hypot(sizes[:, 0], sizes[:, 1]) / 2
-        + half_width_m
-        + max(float(widen_left.max(initial=0.0)), float(widen_right.max(initial=0.0)))
-        + 1.0
-    )
+    widest = float(np.maximum(widen_left, widen_right).max(initial=0.0))
+    radius = np.hypot(sizes[:, 0], sizes[:, 1]) / 2 + half_width_m + widest + 1.0
     near = valid_a & (np.asarray(dist).reshape(valid_a.shape) <= radius[:, None])
     lo = np.full((len(owners), n), np.inf)
     hi = np.full((len(owners), n), -np.inf)
