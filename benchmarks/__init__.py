@@ -40,6 +40,12 @@ Benchmarks:
   every path and speed QP solve in the kept, warm-started OSQP workspaces (p50 / p99 in the
   notes, and the same instances solved cold) against their cvxpy formulations on a subset,
   objectives checked to agree; and the planning cycle (``benchmarks/planning_bench.py``).
+- ``speed_qp``: every speed-QP solve of closed-loop SUMO episodes (spider, seed 7,
+  constant-velocity predictor; 8 episodes, 1 with ``--quick``) replayed with the planner's
+  OSQP settings (full termination test, residuals and duality gap, at 1e-3) against the
+  residuals alone at 3e-4, on the same instances and iteration caps: time per solve,
+  iterations, the solves left unsolved at their cap, and distance to a tight solve
+  (``benchmarks/speed_qp_bench.py``).
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ from benchmarks import (
     load_scenes,
     paths_cells_labels,
     planning_bench,
+    speed_qp_bench,
     timing_bench,
 )
 from benchmarks.common import Settings
@@ -70,5 +77,6 @@ BENCHMARKS: dict[str, Callable[[Settings, list[str]], list[Row]]] = {
     costmap_bench.NAME: costmap_bench.run,
     evaluation_bench.NAME: evaluation_bench.run,
     planning_bench.NAME: planning_bench.run,
+    speed_qp_bench.NAME: speed_qp_bench.run,
 }
 """Benchmark name -> function running it (one row per case; notes on skipped cases)."""

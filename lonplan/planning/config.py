@@ -48,6 +48,8 @@ class SolverConfig:
         scaling: Ruiz equilibration iterations. Off by default: on the path QP (weights
             from 1 to 8000 / ds^2) equilibration doubled the iterations in our tests
             (``tests/planning``, ``benchmarks/planning_bench.py``).
+        check_duality_gap: OSQP 1.x stops only once the duality gap is within the
+            tolerances too; off, on the primal and dual residuals alone (OSQP 0.6's test).
     """
 
     eps_abs: float = 1e-4
@@ -58,6 +60,7 @@ class SolverConfig:
     adaptive_rho: bool = True
     rho: float = 1.0
     scaling: int = 0
+    check_duality_gap: bool = True
 
     def __post_init__(self) -> None:
         _positive("SolverConfig", eps_abs=self.eps_abs, eps_rel=self.eps_rel, rho=self.rho)
@@ -75,6 +78,7 @@ class SolverConfig:
             "adaptive_rho": self.adaptive_rho,
             "rho": self.rho,
             "scaling": self.scaling,
+            "check_dualgap": self.check_duality_gap,
             "warm_starting": True,
             "verbose": False,
         }
@@ -96,7 +100,11 @@ iterate at the cap like a solution (bounds within 5 cm, limits, kinematics) and 
 as OPTIMAL_INACCURATE, or falls back. On 56 capped speed QPs of the AV2 log replays, the
 iterate's objective was within 2.4e-3 of the converged one, its positions within 0.37 m
 (median 0.08 m). The QPs that reach the cap are emergency-braking ones: acceleration,
-jerk and hard s-bounds active at once, ADMM's hard case."""
+jerk and hard s-bounds active at once, ADMM's hard case. There the duality gap is often the
+last test to pass, yet leaving it out (residuals alone, at 3e-4) did not help the closed
+loop: fewer solves end unsolved at their cap, but their positions lie farther from the
+exact optimum, and LON's 50 spider episodes kept their progress with more near misses
+(``python -m benchmarks --only speed_qp``; README, closed loop)."""
 SOLVER_TIGHT = SolverConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=50_000, polish=True)
 """Tight tolerances: what the cvxpy agreement tests solve at."""
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lonplan.errors import ConfigError, SceneError
-from lonplan.planning.config import SOLVER_TIGHT
+from lonplan.planning.config import SOLVER_SPEED, SOLVER_TIGHT, SolverConfig
 from lonplan.planning.qp import PathQP, PathQPData, QPStatus, SpeedQP, SpeedQPData
 from lonplan.planning.reference import solve_path_reference, solve_speed_reference
 
@@ -148,6 +148,25 @@ def test_speed_qp_feasible_and_agrees_with_cvxpy(seed):
     assert ours.status is QPStatus.OPTIMAL and ref.status == "optimal"
     assert_speed_feasible(data, ours.x)
     assert agree(ours.objective, ref.objective), (ours.objective, ref.objective)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_termination_on_the_residuals_alone_stays_near_the_optimum(seed):
+    # OSQP 1.x's duality-gap test, on in the planner's settings, can be left out
+    # (check_duality_gap=False): solutions then stay feasible within centimetres and their
+    # positions within decimetres of the exact optimum's.
+    assert SOLVER_SPEED.osqp_settings()["check_dualgap"] is True
+    residuals = SolverConfig(
+        eps_abs=3e-4, eps_rel=3e-4, rho=0.1, scaling=10, max_iter=600, check_duality_gap=False
+    )
+    assert residuals.osqp_settings()["check_dualgap"] is False
+    data = random_speed(np.random.default_rng(100 + seed))
+    ours = SpeedQP(N_SPEED, DT, HEADWAY, residuals).solve(data)
+    exact = SpeedQP(N_SPEED, DT, HEADWAY, SOLVER_TIGHT).solve(data)
+    assert ours.status is exact.status is QPStatus.OPTIMAL
+    assert_speed_feasible(data, ours.x, tol=0.02)
+    assert np.abs(ours.x[:N_SPEED] - exact.x[:N_SPEED]).max() < 0.3
+    assert abs(ours.objective - exact.objective) <= 1e-2 * max(1.0, abs(exact.objective))
 
 
 @pytest.mark.parametrize("stop_at_m", [None, 25.0], ids=["free", "stop-in-25m"])
