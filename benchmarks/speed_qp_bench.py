@@ -87,14 +87,15 @@ def replay(episodes: list[Solves], solver: SolverConfig) -> dict[str, Any]:
                 if tight.status is QPStatus.OPTIMAL:
                     n = data.num_steps
                     ds.append(float(np.abs(res.x[:n] - tight.x[:n]).max()))
+    gaps = np.asarray(ds) if ds else np.full(1, np.nan)  # none solved: NaN, not a crash
     return {
         "times": times,
         "iterations_p50": float(np.percentile(iters, 50)),
         "iterations_p99": float(np.percentile(iters, 99)),
         "unsolved": unsolved,
-        "ds_p90_m": float(np.percentile(ds, 90)),
-        "ds_p99_m": float(np.percentile(ds, 99)),
-        "ds_max_m": float(np.max(ds)),
+        "ds_p90_m": float(np.percentile(gaps, 90)),
+        "ds_p99_m": float(np.percentile(gaps, 99)),
+        "ds_max_m": float(np.max(gaps)),
         "ds_instances": len(ds),
     }
 
