@@ -1,8 +1,9 @@
 """The planner's speed QP on closed-loop instances, and its termination test (DESIGN section 10).
 
 The planning benchmark replays AV2 logs, whose speed QPs are mostly easy. The closed loop's
-are not: braking towards a hard bound with the exact-penalty slacks of soft ones active is
-where ADMM needs hundreds of iterations and the per-cycle budget ends solves unsolved.
+are not: braking towards hard bounds on every step, with soft headway bounds and the soft
+braking limit under exact-penalty weights, is where ADMM needs hundreds to thousands of
+iterations and the per-cycle budget ends solves unsolved.
 This benchmark records every speed-QP solve of closed-loop SUMO episodes (spider network,
 seed 7, the constant-velocity predictor: the cheapest planner-fed driver) and replays them
 in order, each with the iteration cap the planner gave it, in one kept workspace per
