@@ -2,7 +2,8 @@
 
 ``lonplan simulate --network spider --episodes 50 --predictor lon --seed 0 --out DIR``
 runs (or resumes) a run folder; ``lonplan simulate --compare DIR1 DIR2 ...`` prints the
-paired table of the runs' common episodes. Registered into the main parser by
+paired table of the runs' common episodes (``--figure PNG``: and its figure,
+:mod:`lonplan.sim.compare_plot`). Registered into the main parser by
 :func:`register` (heavy imports happen when the command runs).
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +91,11 @@ def _compare(args: argparse.Namespace) -> int:
         runs[name] = load_episodes(path)
     result = compare(runs, baseline=args.baseline, num_resamples=args.bootstrap)
     print(json.dumps(result, indent=1) if args.json else compare_table(result))
+    if args.figure is not None:
+        from lonplan.sim.compare_plot import save_comparison_figure
+
+        # On stderr: with --json, stdout holds the JSON alone.
+        print(f"figure: {save_comparison_figure(result, args.figure)}", file=sys.stderr)
     return 0
 
 
@@ -161,4 +168,7 @@ def register(sub: Any) -> None:
     sim.add_argument("--baseline", default=None, help="--compare: difference baseline")
     sim.add_argument("--bootstrap", type=int, default=2000, help="--compare: resamples")
     sim.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    sim.add_argument(
+        "--figure", default=None, metavar="PNG", help="--compare: also draw the comparison"
+    )
     sim.set_defaults(func=_cmd_simulate)

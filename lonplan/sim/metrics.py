@@ -368,7 +368,7 @@ def paired_bootstrap(
     def stat(v: np.ndarray, d: np.ndarray | None, idx: np.ndarray | None) -> np.ndarray:
         if idx is None:
             if d is None:
-                return np.asarray(v.mean())
+                return np.asarray(v.mean() if len(v) else np.nan)
             return np.asarray(v.sum() / d.sum() if d.sum() > 0 else np.nan)
         if d is None:
             return np.asarray(v[idx].mean(axis=1))

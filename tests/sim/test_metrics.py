@@ -71,8 +71,40 @@ def test_cli_compare(tmp_path, capsys):
     assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 0
     out = capsys.readouterr().out
     assert "3 paired episodes" in out and "baseline lon" in out
+    figure = tmp_path / "cmp.png"
+    dirs = [str(tmp_path / "lon"), str(tmp_path / "cv")]
+    assert main(["simulate", "--compare", *dirs, "--json", "--figure", str(figure)]) == 0
+    printed = capsys.readouterr()
+    assert json.loads(printed.out)["baseline"] == "lon"  # stdout: the JSON alone
+    assert f"figure: {figure}" in printed.err and figure.stat().st_size > 0
     assert main(["simulate", "--episodes", "1"]) == 2  # no --out: a user error
     (tmp_path / "cv" / "run.json").write_text(
         json.dumps({"settings": {"predictor": "cv", "seed": 5}})
     )
     assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 2
+
+
+def test_comparison_figure_draws_every_predictor(tmp_path):
+    from lonplan.errors import DataFormatError
+    from lonplan.sim.compare_plot import DIFFERENCES, plot_comparison, save_comparison_figure
+
+    runs = {
+        "lon": [_episode(i, 0, 0.2, 200.0 + i) for i in range(6)],
+        "cv": [_episode(i, int(i < 2), 0.2, 190.0, ttc=1.0 + i) for i in range(6)],
+        "ukf": [_episode(i, 0, 0.15, 150.0) for i in range(6)],
+    }
+    result = compare(runs, baseline="lon", num_resamples=200)
+    fig = plot_comparison(result)
+    axes = fig.get_axes()
+    assert len(axes) == 2 + len(DIFFERENCES)
+    legend = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert legend == ["LON (baseline)", "CV", "UKF"]
+    # The differences are drawn against LON: one row per other predictor, zero marked.
+    coll = axes[2]
+    assert [t.get_text() for t in coll.get_yticklabels()] == ["CV", "UKF"]
+    d_cv = result["metrics"]["at-fault coll./ep"]["differences"]["cv"]["value"]
+    assert coll.lines[0].get_xdata()[0] == pytest.approx(d_cv)
+    path = save_comparison_figure(result, tmp_path / "cmp.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(DataFormatError, match="no paired episode"):
+        plot_comparison(compare({"lon": runs["lon"], "cv": []}, baseline="lon"))
