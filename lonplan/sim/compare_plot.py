@@ -92,7 +92,7 @@ def plot_comparison(result: Mapping[str, Any]) -> Figure:
         _differences(ax, metrics[column], others, column)
     # The y axis is shared: its ticks are set once, labelled on the first panel.
     axes[0].set_yticks(range(len(others)), [_label(n) for n in others])
-    axes[0].set_ylim(len(others) - 0.5, -0.5)
+    axes[0].set_ylim(max(len(others), 1) - 0.5, -0.5)  # a lone baseline: an empty row
     fig.suptitle(
         f"closed loop: {len(result['episodes'])} paired episodes, 95 % bootstrap intervals; "
         f"bottom: difference to {_label(base)}"

@@ -106,5 +106,6 @@ def test_comparison_figure_draws_every_predictor(tmp_path):
     assert coll.lines[0].get_xdata()[0] == pytest.approx(d_cv)
     path = save_comparison_figure(result, tmp_path / "cmp.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(plot_comparison(compare({"lon": runs["lon"]})).get_axes()) == len(axes)
     with pytest.raises(DataFormatError, match="no paired episode"):
         plot_comparison(compare({"lon": runs["lon"], "cv": []}, baseline="lon"))
