@@ -84,7 +84,7 @@ import shapely
 from lonplan.config import PATHS_PAPER, RASTER_LITE, RASTER_PRESETS, RasterConfig
 from lonplan.errors import ConfigError, SceneError
 from lonplan.geometry import FloatArray, box_corners, wrap_angle
-from lonplan.io.atomic import atomic_path
+from lonplan.io.atomic import write_png_atomic
 from lonplan.io.sources import find_sources
 from lonplan.map.lane_map import LaneMap
 from lonplan.paths import LanePath, candidate_paths
@@ -1005,6 +1005,4 @@ def plot_raster_to_file(
         fontsize=9,
     )
     fig.tight_layout(rect=(0, 0.1 if n > 2 else 0.14, 1, 0.94))
-    with atomic_path(out_png) as tmp:
-        fig.savefig(tmp, format="png")
-    return Path(out_png)
+    return write_png_atomic(fig, out_png)

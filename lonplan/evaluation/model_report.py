@@ -16,7 +16,7 @@ from typing import Any
 from lonplan.errors import ConfigError
 from lonplan.evaluation.cells import BaseRate, CellPredictions, predict_cells
 from lonplan.evaluation.metrics import Calibration, calibration
-from lonplan.io.atomic import atomic_path, write_text_atomic
+from lonplan.io.atomic import write_png_atomic, write_text_atomic
 from lonplan.models.inference import LoadedModel
 from lonplan.training.samples import shard_paths
 
@@ -115,8 +115,7 @@ def _plot_reliability(curves: dict[str, CellPredictions], path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+    write_png_atomic(fig, path, dpi=110)
 
 
 def parse_eval_sets(values: list[str]) -> dict[str, tuple[Path, str | None]]:

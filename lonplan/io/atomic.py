@@ -11,6 +11,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 
 @contextlib.contextmanager
@@ -35,3 +36,14 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def write_png_atomic(fig: Any, path: str | os.PathLike[str], **savefig: Any) -> Path:
+    """Write a matplotlib figure as a PNG at ``path`` atomically; returns the path.
+
+    ``savefig``: further arguments of ``Figure.savefig`` (``dpi``, ``facecolor``).
+    """
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", **savefig)
+    return path

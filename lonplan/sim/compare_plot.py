@@ -23,7 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from lonplan.errors import DataFormatError
-from lonplan.io.atomic import atomic_path
+from lonplan.io.atomic import write_png_atomic
 
 PROGRESS = "progress (m)"
 NEAR_MISSES = ("near misses/km", "near misses/km, lanes")
@@ -148,8 +148,4 @@ def _differences(ax: Axes, metric: Mapping[str, Any], others: list[str], column:
 
 def save_comparison_figure(result: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
     """Write :func:`plot_comparison` of ``result`` as a PNG at ``path`` (atomically)."""
-    fig = plot_comparison(result)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, facecolor="white")
-    return path
+    return write_png_atomic(plot_comparison(result), path, dpi=110, facecolor="white")

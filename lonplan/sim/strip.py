@@ -34,7 +34,7 @@ def plot_strip(
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    from lonplan.io.atomic import atomic_path
+    from lonplan.io.atomic import write_png_atomic
 
     steps = len(trace.time_s)
     picks = np.unique(np.linspace(0, max(steps - 1, 0), frames).round().astype(int))
@@ -80,8 +80,6 @@ def plot_strip(
         )
     fig.suptitle(title or trace.episode_id, fontsize=9)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.93))
-    out = Path(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+    out = write_png_atomic(fig, path, dpi=110)
     plt.close(fig)
     return out

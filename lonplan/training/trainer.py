@@ -54,7 +54,7 @@ from lonplan.config import (
 )
 from lonplan.errors import CheckpointError, ConfigError
 from lonplan.features import FeatureNormalizer
-from lonplan.io.atomic import atomic_path, write_text_atomic
+from lonplan.io.atomic import write_png_atomic, write_text_atomic
 from lonplan.models.checkpoint import load_state, read_checkpoint, save_checkpoint
 from lonplan.models.lon import LaneOccupancyNet, masked_bce
 from lonplan.models.mtp import MTPNet, decode, mtp_loss
@@ -281,8 +281,7 @@ def _write_curves(log_path: Path, png_path: Path, title: str, ylabel: str) -> No
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    with atomic_path(png_path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
+    write_png_atomic(fig, png_path, dpi=120)
     plt.close(fig)
 
 

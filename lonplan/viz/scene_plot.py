@@ -53,7 +53,7 @@ from matplotlib.patches import Patch
 from lonplan.config import PATHS_PAPER, PathConfig
 from lonplan.errors import ConfigError, SceneError, SceneWarning
 from lonplan.geometry import FloatArray, box_corners
-from lonplan.io.atomic import atomic_path
+from lonplan.io.atomic import write_png_atomic
 from lonplan.io.sources import find_sources
 from lonplan.labels import occupancy_labels
 from lonplan.map.lane_map import Lane, LaneMap
@@ -247,10 +247,7 @@ def figure_and_axes(ax: Axes | None) -> tuple[Figure, Axes]:
 
 def save_figure(fig: Figure, path: str | os.PathLike[str], dpi: int = _DPI) -> Path:
     """Write ``fig`` as a PNG at ``path`` atomically (a temporary file, then a rename)."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, facecolor="white")
-    return path
+    return write_png_atomic(fig, path, dpi=dpi, facecolor="white")
 
 
 def plot_scene_to_file(
