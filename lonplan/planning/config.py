@@ -374,6 +374,11 @@ class PlanConfig:
             about 500 variables and cost about the same per iteration (27 us here), so
             the budget bounds the cycle's QP time: 600 iterations are about 16 ms, plus
             about 1 ms a solve of updates, factorizations and polishing.
+        qp_iterations_cold_cycle: the budget of a cycle without a previous plan (the first
+            after the handover, or after a reset): its speed QPs start cold, from another
+            problem's solution, and an emergency-braking one needs more than 600 iterations
+            there (closed loop: a first cycle fell back to a stop at 600 and was OPTIMAL in
+            13.5 ms with 1800). One cycle at most per start, as an initialisation is.
     """
 
     name: str = "default"
@@ -386,6 +391,7 @@ class PlanConfig:
     stop_at_route_end: bool = False
     path_iterations_per_cycle: int = 200
     qp_iterations_per_cycle: int = 600
+    qp_iterations_cold_cycle: int = 1800
     lane_change_wait_m: float = 20.0
     lane_change_gain_m: float = 10.0
 
@@ -401,6 +407,11 @@ class PlanConfig:
             "PlanConfig: need 0 < path_iterations_per_cycle "
             f"({self.path_iterations_per_cycle}) < qp_iterations_per_cycle "
             f"({self.qp_iterations_per_cycle})",
+        )
+        _require(
+            self.qp_iterations_cold_cycle >= self.qp_iterations_per_cycle,
+            f"PlanConfig: qp_iterations_cold_cycle ({self.qp_iterations_cold_cycle}) is below "
+            f"qp_iterations_per_cycle ({self.qp_iterations_per_cycle})",
         )
         _require(
             self.speed.v_cruise_mps <= self.limits.v_max_mps,

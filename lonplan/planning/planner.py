@@ -270,8 +270,13 @@ class Planner:
         """
         return self._plan(
             scene, t_index, predictor, route_lanes, cost_map, stop_at_route_end,
-            self.config.qp_iterations_per_cycle,
+            self._cycle_budget(),
         )  # fmt: skip
+
+    def _cycle_budget(self) -> int:
+        """The cycle's ADMM iterations: more without a previous plan to warm start from."""
+        cfg = self.config
+        return cfg.qp_iterations_per_cycle if self.previous else cfg.qp_iterations_cold_cycle
 
     def _plan(
         self,
@@ -369,7 +374,7 @@ class Planner:
             return change, True
         after_change = (self.previous, self._path_warm)
         self.previous, self._path_warm = before
-        total = cfg.qp_iterations_per_cycle
+        total = self._cycle_budget()
         left = max(
             total - self._budget_used(*change.iterations), int(total * _SECOND_PLAN_MIN_SHARE)
         )

@@ -36,10 +36,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from lonplan.geometry import FloatArray, arc_length
+from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneKind, LaneMap
 
 _MAX_INTERNAL_HOPS = 6  # internal lanes in a row inside one junction (SUMO splits them)
+# A node that joins two edges with a sharper turn than this is a junction (a turnaround).
+_MAX_PASS_THROUGH_TURN_RAD = np.pi / 4
 CAR_LANES = frozenset({LaneKind.VEHICLE})
 """The lanes a car (and a truck, van or motorcycle) drives on."""
 
@@ -47,6 +49,56 @@ CAR_LANES = frozenset({LaneKind.VEHICLE})
 def edge_of(lane_id: str) -> str:
     """The SUMO edge id of a lane id (``"E3_1"`` -> ``"E3"``, ``":J0_2_0"`` -> ``":J0_2"``)."""
     return lane_id.rsplit("_", 1)[0]
+
+
+def node_of(internal_lane_id: str) -> str:
+    """The SUMO node of an internal lane (``":J0_2_0"`` -> ``":J0"``, its internal edge's node)."""
+    return edge_of(edge_of(internal_lane_id))
+
+
+def pass_through_lanes(lane_map: LaneMap) -> frozenset[str]:
+    """The internal lanes of the nodes that join just two edges: one enters, one leaves.
+
+    SUMO splits an edge where its lane count changes (``C6B6`` -> ``:C6B6.36.90_0_0`` ->
+    ``C6B6.36.90``). Such a node has internal lanes, but no traffic crosses or merges there:
+    for driving it is open road, not a junction.
+    """
+    lanes = lane_map.lanes
+    entering: dict[str, set[str]] = {}
+    leaving: dict[str, set[str]] = {}
+    for lid, lane in lanes.items():
+        if not lane.is_intersection:
+            continue
+        node = node_of(lid)
+        ins = entering.setdefault(node, set())
+        outs = leaving.setdefault(node, set())
+        for p in lane.predecessors:
+            if p in lanes and not lanes[p].is_intersection:
+                ins.add(edge_of(p))
+            elif p in lanes and node_of(p) != node:
+                ins.add(p)  # an internal lane of another node: never a pass-through
+        for q in lane.successors:
+            if q in lanes and not lanes[q].is_intersection:
+                outs.add(edge_of(q))
+            elif q in lanes and node_of(q) != node:
+                outs.add(q)
+    nodes = {n for n in entering if len(entering[n]) == 1 and len(leaving[n]) == 1}
+    # A dead end's turnaround also joins two edges: a sharp turn, not open road.
+    nodes -= {
+        node_of(lid)
+        for lid, ln in lanes.items()
+        if ln.is_intersection and abs(_turn_rad(ln.centerline_m)) > _MAX_PASS_THROUGH_TURN_RAD
+    }
+    return frozenset(
+        lid for lid, ln in lanes.items() if ln.is_intersection and node_of(lid) in nodes
+    )
+
+
+def _turn_rad(polyline_m: FloatArray) -> float:
+    """Heading change from a polyline's first segment to its last (rad, in [-pi, pi))."""
+    d = np.diff(polyline_m, axis=0)
+    first, last = np.arctan2(d[[0, -1], 1], d[[0, -1], 0])
+    return float(wrap_angle(last - first))
 
 
 def lane_index_of(lane_id: str) -> int:
@@ -108,6 +160,62 @@ class RouteLanes:
                 groups.setdefault(edge_of(lid), []).append(lid)
         self._edge_lanes = {e: tuple(sorted(v, key=lane_index_of)) for e, v in groups.items()}
         self._links: dict[tuple[str, str], tuple[tuple[str, ...], ...]] = {}
+        self._pass_through: frozenset[str] | None = None  # built at the first need
+
+    def open_road_m(
+        self,
+        route_edges: Sequence[str],
+        route_index: int,
+        lane_id: str,
+        position_m: float,
+        max_m: float,
+    ) -> tuple[float, float]:
+        """Open road (outside junctions) behind and ahead of a point on a vehicle's lane.
+
+        Open road is a normal lane or a pass-through node's internal lane
+        (:func:`pass_through_lanes`). Ahead, it runs along the route's lane chain from the
+        current lane on (no lane change); behind, over the predecessors, the shortest.
+
+        Args:
+            route_edges: the vehicle's route.
+            route_index: the index of its current edge there (SUMO's ``getRouteIndex``).
+            lane_id: the vehicle's lane.
+            position_m: the point's arc length along that lane.
+            max_m: the most either length needs to be (the walk stops there).
+
+        Returns:
+            (behind_m, ahead_m), both 0 where the lane is inside a junction or not in the map.
+        """
+        lane = self.lane_map.lanes.get(lane_id)
+        if lane is None or not self._is_open(lane_id):
+            return 0.0, 0.0
+        chain = self.chain(route_edges, route_index, lane_id, max_m + position_m, 0.0, True)
+        # The chain starts on another lane where this one leaves the route: then only its rest.
+        lane_ids = chain.lane_ids if chain.lane_ids[:1] == (lane_id,) else (lane_id,)
+        ahead = -position_m
+        for lid in lane_ids:
+            if not self._is_open(lid) or ahead >= max_m:
+                break
+            ahead += self.lane_map.lanes[lid].length_m
+        behind = min(max_m, self._open_behind(lane_id, position_m, max_m))
+        return behind, float(np.clip(ahead, 0.0, max_m))
+
+    def _is_open(self, lane_id: str) -> bool:
+        if self._pass_through is None:
+            self._pass_through = pass_through_lanes(self.lane_map)
+        lane = self.lane_map.lanes[lane_id]
+        return not lane.is_intersection or lane_id in self._pass_through
+
+    def _open_behind(self, lane_id: str, position_m: float, max_m: float, hops: int = 4) -> float:
+        preds = [p for p in self.lane_map.lanes[lane_id].predecessors if p in self.lane_map.lanes]
+        if position_m >= max_m or hops == 0 or not preds:
+            return position_m
+        if not all(self._is_open(p) for p in preds):
+            return position_m
+        return position_m + min(
+            self._open_behind(p, self.lane_map.lanes[p].length_m, max_m - position_m, hops - 1)
+            for p in preds
+        )
 
     def edge_lanes(self, edge_id: str) -> tuple[str, ...]:
         """Lanes of an edge in the map (by index); empty for an edge the map lacks."""

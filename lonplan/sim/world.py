@@ -307,23 +307,26 @@ class SumoWorld:
         veh.setSpeed(self.sdv_id, self._commanded_speed_mps)
 
     def sdv_clear_of_junctions(self, lane_left_s: float, min_m: float = 10.0) -> bool:
-        """Whether the whole SDV is on a lane outside a junction, with time left on it.
+        """Whether the whole SDV is on open road, with time left on it.
 
-        True when its front bumper is at least a vehicle length into the lane (its body is
-        out of the junction behind) and the lane ahead of it is at least ``lane_left_s``
-        seconds (at its current speed) and ``min_m`` metres long.
+        Open road: outside junctions, where the nodes that SUMO puts at a lane-count change
+        count as road (:meth:`RouteLanes.open_road_m`). True when the open road behind its
+        front bumper is at least a vehicle length (its body is out of the junction behind) and
+        the open road ahead along its route is at least ``lane_left_s`` seconds (at its
+        current speed) and ``min_m`` metres long.
         """
         assert self.sdv_id is not None
         veh = self.api.vehicle
-        lane = self.lane_map.lanes.get(veh.getLaneID(self.sdv_id))
-        if lane is None or lane.is_intersection:
-            return False
         length = self.types[base_type_id(veh.getTypeID(self.sdv_id))].length_m
-        position = float(veh.getLanePosition(self.sdv_id))
-        left = float(lane.length_m) - position
-        return position >= length and left >= max(
-            min_m, lane_left_s * float(veh.getSpeed(self.sdv_id))
+        needed = max(min_m, lane_left_s * float(veh.getSpeed(self.sdv_id)))
+        behind, ahead = self.routes.open_road_m(
+            self.route_of(self.sdv_id),
+            int(veh.getRouteIndex(self.sdv_id)),
+            veh.getLaneID(self.sdv_id),
+            float(veh.getLanePosition(self.sdv_id)),
+            max(needed, length),
         )
+        return behind >= length and ahead >= needed
 
     def route_of(self, vehicle_id: str) -> tuple[str, ...]:
         """A vehicle's route edges (cached: routes of the traffic do not change)."""

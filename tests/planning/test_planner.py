@@ -416,6 +416,20 @@ def test_a_spent_qp_budget_moves_the_chain_on_to_the_previous_plan():
     assert_sane(result)
 
 
+def test_a_cycle_without_a_previous_plan_gets_the_cold_budget():
+    # On a budget that the path QPs spend, the first cycle still plans (its speed QP starts
+    # cold and gets qp_iterations_cold_cycle); the next moves on to the previous plan.
+    lead = moving("lead", EGO_X + 30.0, 0.0, 6.0)
+    planner = Planner(PlanConfig(path_iterations_per_cycle=25, qp_iterations_per_cycle=26))
+    _, _, first = run([lead], planner=planner, t_index=STEPS - 2)
+    assert first.status is PlanStatus.OPTIMAL and first.iterations[1] > 0
+    _, _, second = run([lead], planner=planner, t_index=STEPS - 1)
+    assert second.status is PlanStatus.FALLBACK_PREVIOUS
+    assert "budget of the cycle spent" in (second.fallback_reason or "")
+    with pytest.raises(ConfigError, match="qp_iterations_cold_cycle"):
+        PlanConfig(qp_iterations_cold_cycle=599)
+
+
 def test_a_standstill_that_creeps_back_by_centimetres_is_held_at_rest():
     from lonplan.planning.planner import _speed_problems
     from lonplan.planning.st import SpeedBounds
@@ -521,7 +535,9 @@ def test_a_lane_change_into_a_car_on_the_target_lane_waits_on_the_own_lane(behin
 def test_the_two_plans_of_a_lane_change_cycle_share_its_iteration_budget():
     # The car alongside again, with a budget of 300 iterations: the lane change's plan
     # spends it, and the own lane gets a third of it, not a budget of its own.
-    cfg = dataclasses.replace(PLAN_DEFAULT, qp_iterations_per_cycle=300)
+    cfg = dataclasses.replace(
+        PLAN_DEFAULT, qp_iterations_per_cycle=300, qp_iterations_cold_cycle=300
+    )
     ego = moving("ego", EGO_X, 0.0, EGO_V)
     car = moving("car", EGO_X - 2.0, 3.6, 11.0)
     sc = scene(road(100.0), ego, [car])

@@ -1,7 +1,14 @@
 import numpy as np
+import pytest
 
 from lonplan.map import Lane, LaneMap
-from lonplan.sim.routes import RouteLanes, edge_of, lane_index_of, project_on_polyline
+from lonplan.sim.routes import (
+    RouteLanes,
+    edge_of,
+    lane_index_of,
+    pass_through_lanes,
+    project_on_polyline,
+)
 from tests.synthetic import lane_from_centerline, straight
 
 
@@ -195,3 +202,46 @@ def test_on_a_multi_lane_internal_edge_the_chain_follows_the_vehicle_s_internal_
     assert on_b.lane_ids == ("B_0", ":K_0_0", "C_0")  # the lane change, after the node
     on_lane = routes.chain(["A", "B", "C"], 0, ":S_0_0", back_m=0.0)
     assert on_lane.lane_ids == (":S_0_0", "B_0", ":K_0_0", "C_0")
+
+
+def test_a_node_that_joins_two_edges_is_open_road_and_a_junction_is_not():
+    # E0 -> node N (SUMO's split at a lane-count change: one edge in, one out) -> E1 ->
+    # junction J (F joins there) -> E2; and a dead end D whose turnaround joins E2 to its
+    # reverse edge R. Open road runs from E0 through N to J, and stops at the turnaround.
+    def lane(lid, line, succ, pred, internal=False):
+        return lane_from_centerline(
+            lid, line, width_m=3.0, successors=succ, predecessors=pred, is_intersection=internal
+        )
+
+    uturn = np.array([[150.0, 0.0], [154.0, 2.0], [154.0, 4.0], [150.0, 6.0]])
+    lane_map = LaneMap(
+        [
+            lane("E0_0", straight(0.0, 30.0), (":N_0_0",), ()),
+            lane(":N_0_0", straight(30.0, 38.0), ("E1_0",), ("E0_0",), internal=True),
+            lane("E1_0", straight(38.0, 58.0), (":J_0_0",), (":N_0_0",)),
+            lane("F_0", np.array([[58.0, 30.0], [58.0, 8.0]]), (":J_1_0",), ()),
+            lane(":J_0_0", straight(58.0, 70.0), ("E2_0",), ("E1_0",), internal=True),
+            lane(
+                ":J_1_0",
+                np.array([[58.0, 8.0], [64.0, 0.5], [70.0, 0.0]]),
+                ("E2_0",),
+                ("F_0",),
+                internal=True,
+            ),
+            lane("E2_0", straight(70.0, 150.0), (":D_0_0",), (":J_0_0", ":J_1_0")),
+            lane(":D_0_0", uturn, ("R_0",), ("E2_0",), internal=True),
+            lane("R_0", straight(150.0, 70.0, 6.0), (), (":D_0_0",)),
+        ],
+        map_id="open-road",
+    )
+    assert pass_through_lanes(lane_map) == frozenset({":N_0_0"})
+    routes = RouteLanes(lane_map)
+    route = ["E0", "E1", "E2", "R"]
+    # From 10 m into E0: 20 m of E0, N's 8 m and E1's 20 m, then J.
+    behind, ahead = routes.open_road_m(route, 0, "E0_0", 10.0, 100.0)
+    assert (behind, ahead) == pytest.approx((10.0, 48.0))
+    # 2 m into E1: behind over N onto E0 (capped); ahead 18 m to J.
+    assert routes.open_road_m(route, 1, "E1_0", 2.0, 30.0) == pytest.approx((30.0, 18.0))
+    # Behind E2's start is junction J; ahead it ends at the turnaround.
+    assert routes.open_road_m(route, 2, "E2_0", 3.0, 100.0) == pytest.approx((3.0, 77.0))
+    assert routes.open_road_m(route, 2, ":J_0_0", 3.0, 100.0) == (0.0, 0.0)
