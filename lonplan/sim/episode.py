@@ -11,8 +11,9 @@ Timeline of episode ``i`` (all at SUMO's 0.1 s step):
    (predictors see a full history at the first cycle). From its choice on, SUMO drives the
    SDV calmly, within the planner's limits (``sdv_accel_mps2``, ``sdv_decel_mps2``, no
    driver imperfection, speed factor 1). The handover waits, up to ``handover_wait_s``, until
-   the whole SDV is on a lane outside a junction with ``handover_lane_left_s`` of driving
-   left on it (:meth:`SumoWorld.sdv_clear_of_junctions`) and no actor is within
+   the whole SDV is on open road with ``handover_lane_left_s`` of driving left on it before
+   the next junction (:meth:`SumoWorld.sdv_clear_of_junctions`; the nodes where SUMO splits
+   an edge at a lane-count change are road, not junctions) and no actor is within
    ``handover_min_ttc_s`` of it by either TTC of :mod:`lonplan.sim.safety`: handed over
    inside a sharp junction turn, just before one at speed, or a second from a crossing car,
    the driver would inherit a state that no comfortable plan continues (and its near miss
@@ -107,7 +108,8 @@ class SimConfig:
         sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
             (the planner's ``a_max`` and a comfortable deceleration).
         handover_lane_left_s: the handover needs the whole SDV outside junctions and this
-            many seconds (at its speed, and 10 m at least) of its lane left ahead of it.
+            many seconds (at its speed, and 10 m at least) of road ahead of it before the
+            next junction.
         handover_min_ttc_s: the handover also needs both TTCs (constant velocity and along
             lanes) to every actor to be at least this.
         handover_wait_s: the longest wait for such a place and moment after the history;
