@@ -378,7 +378,7 @@ class PlanConfig:
             after the handover, or after a reset): its speed QPs start cold, from another
             problem's solution, and an emergency-braking one needs more than 600 iterations
             there (closed loop: a first cycle fell back to a stop at 600 and was OPTIMAL in
-            13.5 ms with 1800). One cycle at most per start, as an initialisation is.
+            13.5 ms with 1800). It is one cycle per start, like an initialisation.
     """
 
     name: str = "default"

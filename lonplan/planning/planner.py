@@ -276,7 +276,8 @@ class Planner:
     def _cycle_budget(self) -> int:
         """The cycle's ADMM iterations: more without a previous plan to warm start from."""
         cfg = self.config
-        return cfg.qp_iterations_per_cycle if self.previous else cfg.qp_iterations_cold_cycle
+        cold = self.previous is None
+        return cfg.qp_iterations_cold_cycle if cold else cfg.qp_iterations_per_cycle
 
     def _plan(
         self,
