@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from lonplan.geometry import FloatArray, arc_length, wrap_angle
+from lonplan.geometry import FloatArray, arc_length, tangent_heading, wrap_angle
 from lonplan.map.lane_map import LaneKind, LaneMap
 
 _MAX_INTERNAL_HOPS = 6  # internal lanes in a row inside one junction (SUMO splits them)
@@ -66,10 +66,14 @@ def pass_through_lanes(lane_map: LaneMap) -> frozenset[str]:
     lanes = lane_map.lanes
     entering: dict[str, set[str]] = {}
     leaving: dict[str, set[str]] = {}
+    sharp: set[str] = set()  # a dead end's turnaround also joins two edges: not open road
     for lid, lane in lanes.items():
         if not lane.is_intersection:
             continue
         node = node_of(lid)
+        heading = tangent_heading(lane.centerline_m)
+        if abs(float(wrap_angle(heading[-1] - heading[0]))) > _MAX_PASS_THROUGH_TURN_RAD:
+            sharp.add(node)
         ins = entering.setdefault(node, set())
         outs = leaving.setdefault(node, set())
         for p in lane.predecessors:
@@ -82,23 +86,12 @@ def pass_through_lanes(lane_map: LaneMap) -> frozenset[str]:
                 outs.add(edge_of(q))
             elif q in lanes and node_of(q) != node:
                 outs.add(q)
-    nodes = {n for n in entering if len(entering[n]) == 1 and len(leaving[n]) == 1}
-    # A dead end's turnaround also joins two edges: a sharp turn, not open road.
-    nodes -= {
-        node_of(lid)
-        for lid, ln in lanes.items()
-        if ln.is_intersection and abs(_turn_rad(ln.centerline_m)) > _MAX_PASS_THROUGH_TURN_RAD
+    nodes = {
+        n for n in entering if len(entering[n]) == 1 and len(leaving[n]) == 1 and n not in sharp
     }
     return frozenset(
         lid for lid, ln in lanes.items() if ln.is_intersection and node_of(lid) in nodes
     )
-
-
-def _turn_rad(polyline_m: FloatArray) -> float:
-    """Heading change from a polyline's first segment to its last (rad, in [-pi, pi))."""
-    d = np.diff(polyline_m, axis=0)
-    first, last = np.arctan2(d[[0, -1], 1], d[[0, -1], 0])
-    return float(wrap_angle(last - first))
 
 
 def lane_index_of(lane_id: str) -> int:
@@ -189,9 +182,10 @@ class RouteLanes:
         lane = self.lane_map.lanes.get(lane_id)
         if lane is None or not self._is_open(lane_id):
             return 0.0, 0.0
-        chain = self.chain(route_edges, route_index, lane_id, max_m + position_m, 0.0, True)
+        # Lane ids only (no chain geometry): this runs at every step of the handover wait.
+        forward = self._forward(route_edges, route_index, lane_id, max_m + position_m, True)
         # The chain starts on another lane where this one leaves the route: then only its rest.
-        lane_ids = chain.lane_ids if chain.lane_ids[:1] == (lane_id,) else (lane_id,)
+        lane_ids = forward if forward[:1] == (lane_id,) else (lane_id,)
         ahead = -position_m
         for lid in lane_ids:
             if not self._is_open(lid) or ahead >= max_m:
