@@ -16,11 +16,12 @@ A cycle (:meth:`Planner.plan`):
    kappa_max`` and ``|l''| <= a_lat_max / v0^2`` (0 always allowed), curvature rate
    ``|l'''| <= dkappa_max``.
 3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``) are
-   projected on the path as ST footprints, decided (yield / overtake, see
-   :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
-   blocking static actors and before the first knot where the ego's box on the path
-   touches one (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not
-   hold the box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
+   projected on the path as ST footprints, decided (yield / overtake against the ego's
+   free profile, which stops at the fences; see :mod:`lonplan.planning.st`) and turned
+   into hard and soft s-bounds; stop fences from blocking static actors and before the
+   first knot where the ego's box on the path touches one
+   (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not hold the
+   box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
    lane limit, sqrt(a_lat_comfort / |kappa|), yaw_rate_comfort / |kappa|,
    sqrt(yaw_accel_comfort / |dkappa/ds|)),
    lowered ahead of lower values at ``v_ref_decel_mps2`` and never below braking at

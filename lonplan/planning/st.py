@@ -17,10 +17,11 @@ Decision rule (no DP; decided once per footprint, before the QP):
   ``s_hi(0) >= -L/2``): a car beside the ego, brushing its corridor margin. The speed QP
   cannot resolve it (neither behind nor ahead is reachable); it is left to the path QP's
   occupancy cost.
-- OVERTAKE: the ego's free profile (jerk-limited acceleration towards v_ref, no actors)
-  stays ahead of the footprint by twice the minimum gap at every time the footprint
-  exists: the ego would pass first without speeding up (a crossing behind it, a slower
-  car that merges in behind it). Constraint ``s(t) >= s_hi(t) + L/2 + min_gap``.
+- OVERTAKE: the ego's free profile (jerk-limited acceleration towards v_ref, no moving
+  actors; the planner's stops at its stop fences, which the ego cannot pass) stays ahead
+  of the footprint by twice the minimum gap at every time the footprint exists: the ego
+  would pass first without speeding up (a crossing behind it, a slower car that merges
+  in behind it). Constraint ``s(t) >= s_hi(t) + L/2 + min_gap``.
 - IGNORE: otherwise, a footprint that first appears behind the free profile's rear
   (``s_hi < s_free - L/2`` there) is a follower that would catch up from behind: it is
   its to yield. Also trajectories with probability below ``p_ignore``.

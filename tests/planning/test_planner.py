@@ -189,6 +189,22 @@ def test_passes_before_a_crossing_car_that_comes_late():
     assert_sane(result)
 
 
+def test_a_crossing_car_behind_where_the_ego_stops_for_a_fence_changes_nothing():
+    """The decisions compare a footprint with the ego's free profile, which stops at the
+    fences: the car crossing 20 m ahead in 3 s passes behind the ego braking for the wall
+    at 50 m. Against a free profile that drove through the wall it was an overtake, and
+    the ego kept its speed to pass it, then braked harder for the wall."""
+    wall = moving("wall", EGO_X + 50.0, 1.8, 0.0, kind=ActorKind.STATIC, size=(1.0, 9.0))
+    _, _, alone = run([wall], lane_map=single_lane())
+    _, _, result = run([wall, crossing(EGO_X + 20.0, 3.0)], lane_map=single_lane())
+    assert result.decisions["wall"] is Decision.STOP
+    assert result.decisions.get("cross", Decision.IGNORE) is Decision.IGNORE
+    assert result.status is PlanStatus.OPTIMAL and result.ok
+    np.testing.assert_allclose(result.trajectory.s_m, alone.trajectory.s_m, atol=0.05)
+    assert result.trajectory.v_mps.max() <= EGO_V + 0.01
+    assert_sane(result)
+
+
 def test_a_car_catching_up_from_behind_is_left_to_yield_while_the_ego_follows_its_lead():
     """Passing first is the follower's decision until the lead makes the ego slow down; the
     follower then first appears behind the ego however hard it brakes, so it is ignored,
