@@ -492,9 +492,9 @@ class Planner:
         v0 = max(ego.v_mps, 0.0)
         a0 = _start_acceleration(v0, ego.a_mps2, cfg.limits)
         # The free profile (the ego without moving actors, which the yield / overtake
-        # decisions compare with) stops at the fences: compared with a profile driving
-        # through one, a crossing car that the ego reaches only as it stops was an overtake,
-        # and the ego sped up to pass it only to brake the harder for the fence.
+        # decisions compare with) stops at the fences. Against a profile that drove
+        # through a fence, a car joining the path near where the ego stops was an
+        # overtake: the ego sped up to pass it, then braked the harder for the fence.
         to_fence = np.sqrt(2.0 * cfg.speed.v_ref_decel_mps2 * np.maximum(stop_line - path.arc_m, 0))
         s_free, _, _ = free_profile(
             v0, a0, path.arc_m, np.minimum(v_ref_along, to_fence), len(times), cfg.speed.dt_s,
