@@ -491,16 +491,13 @@ class Planner:
         )
         v0 = max(ego.v_mps, 0.0)
         a0 = _start_acceleration(v0, ego.a_mps2, cfg.limits)
-        # The free profile (the ego without moving actors, which the yield / overtake
-        # decisions compare with) stops at the fences. Against a profile that drove
-        # through a fence, a car joining the path near where the ego stops was an
-        # overtake: the ego sped up to pass it, then braked the harder for the fence.
-        to_fence = np.sqrt(2.0 * cfg.speed.v_ref_decel_mps2 * np.maximum(stop_line - path.arc_m, 0))
+        # The free profile, which the yield / overtake decisions compare with, stops at the
+        # fences. Against one that drove through a fence, a car joining the path near where
+        # the ego stops was an overtake: the ego sped up to pass it, then braked the harder.
         s_free, _, _ = free_profile(
-            v0, a0, path.arc_m, np.minimum(v_ref_along, to_fence), len(times), cfg.speed.dt_s,
-            cfg.limits,
+            v0, a0, path.arc_m, v_ref_along, len(times), cfg.speed.dt_s, cfg.limits,
+            stop_m=stop_line, stop_decel_mps2=cfg.speed.v_ref_decel_mps2,
         )  # fmt: skip
-        s_free = np.minimum(s_free, max(stop_line, 0.0))
         half_w = ego.width_m / 2 + cfg.speed.corridor_margin_m
         skip = frozenset({scene.sdv_id or "", *(a.actor_id for a in statics)})
         footprints = st_footprints(

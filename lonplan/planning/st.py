@@ -18,7 +18,7 @@ Decision rule (no DP; decided once per footprint, before the QP):
   cannot resolve it (neither behind nor ahead is reachable); it is left to the path QP's
   occupancy cost.
 - OVERTAKE: the ego's free profile (jerk-limited acceleration towards v_ref, no moving
-  actors; the planner's stops at its stop fences, which the ego cannot pass) stays ahead
+  actors, stopping at the stop fences, which the ego cannot pass) stays ahead
   of the footprint by twice the minimum gap at every time the footprint exists: the ego
   would pass first without speeding up (a crossing behind it, a slower car that merges
   in behind it). Constraint ``s(t) >= s_hi(t) + L/2 + min_gap``.
@@ -283,12 +283,15 @@ def free_profile(
     dt_s: float,
     limits: VehicleLimits,
     comfort_mps2: float = 1.5,
+    stop_m: float = np.inf,
+    stop_decel_mps2: float = 1.0,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """(s, v, a) (T,) of the ego without actors: jerk-limited tracking of v_ref.
+    """(s, v, a) (T,) of the ego without moving actors: jerk-limited tracking of v_ref.
 
     The acceleration steers towards ``clip(v_ref(s) - v, -comfort, comfort)`` (gain 1 / s)
     within the jerk limits, ``v_ref`` read along the path at the profile's own position;
-    speed stays >= 0.
+    speed stays >= 0. A stop (the stop fences) caps v_ref by a braking ramp onto it and s
+    at it: the ego cannot pass a fence, so a decision must not assume it does.
 
     Args:
         v0_mps: the ego's speed now.
@@ -299,7 +302,11 @@ def free_profile(
         dt_s: the step.
         limits: jerk and acceleration limits.
         comfort_mps2: largest acceleration and deceleration it asks for.
+        stop_m: arc length the ego's center stops at (inf: none).
+        stop_decel_mps2: deceleration of the ramp onto the stop.
     """
+    ramp = np.sqrt(2.0 * stop_decel_mps2 * np.maximum(stop_m - arc_m, 0.0))
+    v_ref_along_mps = np.minimum(v_ref_along_mps, ramp)
     n = num_steps
     s, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
     v[0] = max(v0_mps, 0.0)
@@ -313,7 +320,7 @@ def free_profile(
         if v[k + 1] < 0:
             v[k + 1], a[k + 1] = 0.0, 0.0
         s[k + 1] = s[k] + (v[k] + v[k + 1]) / 2 * dt_s
-    return s, v, a
+    return np.minimum(s, max(stop_m, 0.0)), v, a
 
 
 @dataclass(frozen=True, eq=False)
