@@ -279,6 +279,9 @@ class SpeedQPConfig:
             within the ego's half width plus this of the ego's path.
         relax_weight: slack weight (times w_slack) of the hard constraints when the
             speed QP is re-solved relaxed.
+        decision_memory_s: an actor's last YIELD or OVERTAKE is remembered this long (also
+            across cycles where its footprint misses the path): the yield / overtake test
+            then keeps it with hysteresis (:mod:`lonplan.planning.st`); 0: no memory.
     """
 
     dt_s: float = 0.1
@@ -300,6 +303,7 @@ class SpeedQPConfig:
     stop_gap_m: float = 3.0
     corridor_margin_m: float = 0.3
     relax_weight: float = 10.0
+    decision_memory_s: float = 1.0
 
     def __post_init__(self) -> None:
         owner = "SpeedQPConfig"
@@ -325,6 +329,7 @@ class SpeedQPConfig:
             stop_gap_m=self.stop_gap_m,
             corridor_margin_m=self.corridor_margin_m,
             relax_weight=self.relax_weight,
+            decision_memory_s=self.decision_memory_s,
         )
         _require(self.w_v + self.w_a > 0, f"{owner}: w_v + w_a must be > 0")
         _require(self.w_slack > 0, f"{owner}.w_slack must be > 0, got {self.w_slack}")

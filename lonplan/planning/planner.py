@@ -71,7 +71,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -504,6 +504,7 @@ class Planner:
             ego_path, cost_map.trajectories, times, half_w, skip, ego_length_m=ego.length_m
         )
         reach = _reach(v0, a0, cfg, len(times))
+        memory = self._decision_memory(scene, t)
         sb = speed_bounds(
             footprints,
             s_free,
@@ -513,7 +514,9 @@ class Planner:
             cfg.speed,
             reach.s_max_m,
             reach.s_min_m,
+            kept={actor_id: decision for actor_id, (decision, _) in memory.items()},
         )
+        memory = _remembered(memory, sb.decisions, float(scene.timestamps_s[t]))
         for (actor_id, _), decision in sb.decisions.items():
             if decision.rank > decisions.get(actor_id, Decision.IGNORE).rank:
                 decisions[actor_id] = decision
@@ -579,6 +582,7 @@ class Planner:
             sdv_id=scene.sdv_id or "",
             t_index=t,
             time_s=float(scene.timestamps_s[t]),
+            decision_memory=memory,
         )
 
     # --- lateral --------------------------------------------------------------------------
@@ -735,6 +739,19 @@ class Planner:
         if not 0.0 < elapsed <= self.config.previous_plan_max_age_s:
             return None
         return prev, elapsed
+
+    def _decision_memory(self, scene: Scene, t: int) -> dict[str, tuple[Decision, float]]:
+        """The recent previous plan's remembered decisions younger than their memory."""
+        recent = self._recent_previous(scene, t)
+        if recent is None:
+            return {}
+        now = float(scene.timestamps_s[t])
+        keep = self.config.speed.decision_memory_s
+        return {
+            actor_id: (decision, at)
+            for actor_id, (decision, at) in recent[0].decision_memory.items()
+            if now - at <= keep
+        }
 
     def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
         """The previous plan's path curvature where the ego is now, if any.
@@ -1212,6 +1229,29 @@ def _with_total(result: PlanResult, total_s: float) -> PlanResult:
 
 
 _PLANNERS: dict[PlanConfig, Planner] = {}
+
+
+def _remembered(
+    memory: Mapping[str, tuple[Decision, float]],
+    decided: Mapping[tuple[str, int], Decision],
+    now_s: float,
+) -> dict[str, tuple[Decision, float]]:
+    """``memory`` updated with a cycle's footprint decisions (keyed (actor id, path)).
+
+    An actor decided this cycle is remembered by its most constraining YIELD or OVERTAKE,
+    or forgotten where it has neither (it no longer conflicts); an actor without a
+    footprint this cycle keeps its older entry (a path probability or timing that misses
+    the path for a cycle or two must not reset the hysteresis).
+    """
+    out = dict(memory)
+    for actor_id in {actor_id for actor_id, _ in decided}:
+        out.pop(actor_id, None)
+    for (actor_id, _), decision in decided.items():
+        if decision in (Decision.YIELD, Decision.OVERTAKE):
+            held = out.get(actor_id)
+            if held is None or decision.rank > held[0].rank:
+                out[actor_id] = (decision, now_s)
+    return out
 
 
 def plan(

@@ -196,6 +196,9 @@ class PlanResult:
         route_lanes: the route the reference line follows.
         scene_id / sdv_id / t_index / time_s: where and when it was planned (``time_s`` is
             the scene's timestamp at ``t_index``).
+        decision_memory: actor id -> (its last YIELD or OVERTAKE, the ``time_s`` it was
+            decided at), within ``SpeedQPConfig.decision_memory_s``: what the next cycle's
+            yield / overtake test keeps with hysteresis.
     """
 
     status: PlanStatus
@@ -211,6 +214,7 @@ class PlanResult:
     sdv_id: str
     t_index: int
     time_s: float
+    decision_memory: Mapping[str, tuple[Decision, float]] = field(default_factory=dict, repr=False)
 
     @property
     def ok(self) -> bool:

@@ -22,14 +22,25 @@ Decision rule (no DP; decided once per footprint, before the QP):
   of the footprint by twice the minimum gap at every time the footprint exists: the ego
   would pass first without speeding up (a crossing behind it, a slower car that merges
   in behind it). Constraint ``s(t) >= s_hi(t) + L/2 + min_gap``.
-- IGNORE: otherwise, a footprint that first appears behind the free profile's rear
-  (``s_hi < s_free - L/2`` there) is a follower that would catch up from behind: it is
-  its to yield. Also trajectories with probability below ``p_ignore``.
-- A hard OVERTAKE that conflicts with the other hard bounds (a yield, a fence, the path's
-  end) or lies beyond the strongest acceleration becomes a YIELD, unless its footprint
-  first appears behind the rear of the hardest braking profile: then it is a follower
-  (IGNORE). Yielding to it would ask the ego to stay behind a car that joins its path
-  behind it, which no braking reaches.
+- Hysteresis, on the actor's last YIELD or OVERTAKE within ``decision_memory_s``: an
+  OVERTAKE is kept while the free profile clears the footprint by one minimum gap (it
+  still meets the constraint: no speeding up), and a YIELD turns into an OVERTAKE only
+  at three minimum gaps, and into a follower only one gap further behind the free
+  profile's rear (or where even the hardest braking cannot stay behind the footprint,
+  as before). The timed paths' probabilities and timing change a little each cycle;
+  without it, a footprint near a margin flipped the decision from cycle to cycle, and
+  the ego alternated between speeding up to pass and braking to stay behind.
+- IGNORE: otherwise, a footprint that first appears behind the free profile's rear is
+  a follower that would catch up from behind: it is its to yield. Also trajectories with
+  probability below ``p_ignore``.
+- An OVERTAKE, hard or soft, that conflicts with the hard upper bounds (a yield, a fence,
+  the path's end) or lies beyond the strongest acceleration becomes a YIELD (hard or
+  soft as the OVERTAKE was), unless its footprint first appears behind the rear of the
+  hardest braking profile: then it is a follower (IGNORE). Yielding to it would ask the
+  ego to stay behind a car that joins its path behind it, which no braking reaches. A
+  soft OVERTAKE was once exempt: an ego that must wait for a certain car then waited
+  inside the footprint of a less likely one (a car predicted to stand across its path
+  in a junction), which the slack of its soft bound allowed.
 - YIELD: otherwise. Constraint ``s(t) <= max(0, s_lo(t) - L/2 - min_gap)`` at the
   footprint's times (never behind where the ego is: a stopped ego waits in place); since
   v >= 0 this also keeps the ego behind it before it arrives.
@@ -64,6 +75,8 @@ from lonplan.timing import TimedTrajectory
 _MIN_WEIGHT = 1e-2  # slack weight floor (times w_slack) where a row binds nothing
 _REACH_MARGIN_M = 0.1
 _RELAX_MARGIN_M = 1.0
+# The overtake test's margin in minimum gaps after a remembered decision (2 without one).
+_OVERTAKE_MARGIN_GAPS = {Decision.OVERTAKE: 1.0, Decision.YIELD: 3.0}
 
 
 @dataclass(frozen=True, eq=False)
@@ -446,11 +459,13 @@ def _decide(
     half: float,
     config: SpeedQPConfig,
     force_yield: bool,
+    kept: Decision | None = None,
 ) -> tuple[Decision, np.ndarray]:
     """One footprint's decision and the steps (T,) it constrains (see the module docstring).
 
     ``s_nearest_m`` (T,): the nearest the ego can be (hardest braking), against which a
-    forced yield's footprint is tested for being behind.
+    forced yield's footprint is tested for being behind. ``kept``: the actor's remembered
+    YIELD or OVERTAKE, which sets the overtake test's margin.
     """
     m = fp.present.copy()
     if fp.probability < config.p_ignore:
@@ -460,15 +475,20 @@ def _decide(
     m[0] = False
     if not m.any():
         return Decision.IGNORE, m
-    ahead = s_free_m[m] - half - 2 * config.min_gap_m >= fp.s_hi_m[m]
-    if ahead.all() and not force_yield:
+    gap = config.min_gap_m
+    margin = _OVERTAKE_MARGIN_GAPS.get(kept, 2.0) * gap
+    ahead = bool((s_free_m[m] - half - margin >= fp.s_hi_m[m]).all())
+    if ahead and not force_yield:
         return Decision.OVERTAKE, m
     first = int(np.argmax(m))
     # A follower catching up from behind: behind the free profile's rear where the ego
     # would not pass first; behind even the hardest braking's where the ego was to pass
     # first but cannot (its bound conflicts), since a yield to it would mean going back.
-    rear = s_free_m if not ahead.all() else s_nearest_m
-    if fp.s_hi_m[first] < rear[first] - half:
+    # A remembered YIELD holds one gap further back, as far as braking gets behind it.
+    rear = (s_free_m if not ahead else s_nearest_m)[first] - half
+    if kept is Decision.YIELD and not ahead:
+        rear = max(rear - gap, s_nearest_m[first] - half)
+    if fp.s_hi_m[first] < rear:
         return Decision.IGNORE, m
     return Decision.YIELD, m
 
@@ -482,6 +502,7 @@ def speed_bounds(
     config: SpeedQPConfig,
     s_max_m: FloatArray | None = None,
     s_min_m: FloatArray | None = None,
+    kept: Mapping[str, Decision] | None = None,
 ) -> SpeedBounds:
     """Decide every footprint and assemble the QP's s-bounds (see the module docstring).
 
@@ -501,6 +522,7 @@ def speed_bounds(
         s_min_m: (T,) the nearest the ego can be (hardest braking), if known: a soft upper
             bound never asks for less, nor a soft lower bound for more than ``s_max_m``
             (:meth:`SpeedBounds.soft_within_reach`).
+        kept: actor id -> its remembered YIELD or OVERTAKE (the decisions' hysteresis).
     """
     force: set[tuple[str, int]] = set()
     nearest = s_free_m if s_min_m is None else s_min_m
@@ -515,6 +537,7 @@ def speed_bounds(
             config,
             force,
             s_max_m,
+            kept or {},
         )
         if not conflicts:
             break
@@ -532,6 +555,7 @@ def _assemble(
     config: SpeedQPConfig,
     force_yield: set[tuple[str, int]],
     s_max_m: FloatArray | None,
+    kept: Mapping[str, Decision],
 ) -> tuple[SpeedBounds, set[tuple[str, int]]]:
     n = len(s_free_m)
     half = ego_length_m / 2
@@ -546,16 +570,18 @@ def _assemble(
     overtakes: list[tuple[tuple[str, int], FloatArray]] = []
     for fp in footprints:
         key = (fp.actor_id, fp.index)
-        decision, m = _decide(fp, s_free_m, s_nearest_m, half, config, key in force_yield)
+        decision, m = _decide(
+            fp, s_free_m, s_nearest_m, half, config, key in force_yield, kept.get(fp.actor_id)
+        )
         decisions[key] = decision
         hard = fp.probability >= config.p_hard
         weight = 1.0 if hard else fp.probability
         if decision is Decision.OVERTAKE:
             bound = np.full(n, -np.inf)
             bound[m] = fp.s_hi_m[m] + half + gap
+            overtakes.append((key, bound))
             if hard:
                 hard_lo = np.maximum(hard_lo, bound)
-                overtakes.append((key, bound))
             else:
                 tighter = bound > soft_lo
                 soft_lo = np.where(tighter, bound, soft_lo)

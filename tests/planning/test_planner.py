@@ -21,6 +21,7 @@ from lonplan.planning import (
     plan,
 )
 from lonplan.planning.obstacles import StaticActor, first_contact
+from lonplan.planning.planner import _remembered
 from lonplan.planning.qp import QPResult, QPStatus
 from lonplan.scene import ActorKind, Scene, Track
 from tests.planning.scenes import (
@@ -179,6 +180,35 @@ def test_yields_to_a_crossing_car_it_would_meet():
     front = tr.xy_m[:, 0] + 2.25
     assert (front[on_road] <= EGO_X + 40.0 - 0.95 - PLAN_DEFAULT.speed.min_gap_m + 0.05).all()
     assert_sane(result)
+
+
+def test_a_yield_or_overtake_is_remembered_for_a_while():
+    """The yield / overtake test's hysteresis (lonplan.planning.st) needs each actor's
+    last YIELD or OVERTAKE: kept across cycles where its footprint misses the path, for
+    ``decision_memory_s``, of the same scene's SDV only."""
+    planner = Planner()
+    sc, _, first = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane(), planner=planner)
+    now = first.time_s
+    assert first.decision_memory == {"cross": (Decision.YIELD, now)}
+    memory = {"cross": (Decision.YIELD, now - 0.9), "old": (Decision.OVERTAKE, now - 1.1)}
+    planner.previous = dataclasses.replace(first, time_s=now - 0.2, decision_memory=memory)
+    assert planner._decision_memory(sc, first.t_index) == {"cross": memory["cross"]}
+    planner.previous = dataclasses.replace(planner.previous, sdv_id="another")
+    assert planner._decision_memory(sc, first.t_index) == {}
+    # A cycle's decisions: decided otherwise, forgotten; without a footprint, kept; the
+    # most constraining of an actor's paths.
+    decided = {
+        ("cross", 0): Decision.IGNORE,
+        ("new", 0): Decision.OVERTAKE,
+        ("new", 1): Decision.YIELD,
+        ("side", 0): Decision.OVERTAKE,
+    }
+    memory = {"cross": (Decision.YIELD, 1.0), "gone": (Decision.OVERTAKE, 1.0)}
+    assert _remembered(memory, decided, 1.2) == {
+        "gone": (Decision.OVERTAKE, 1.0),
+        "new": (Decision.YIELD, 1.2),
+        "side": (Decision.OVERTAKE, 1.2),
+    }
 
 
 def test_passes_before_a_crossing_car_that_comes_late():

@@ -1,10 +1,13 @@
-"""ST footprints on a curved ego path: the corridor widens by what the ego's corners sweep."""
+"""ST footprints on a curved ego path (the corridor widens by what the ego's corners sweep)
+and the yield / overtake decisions on them."""
 
 import numpy as np
 import pytest
 
 from lonplan.geometry import box_corners
-from lonplan.planning.st import EgoPath, st_footprints
+from lonplan.planning.config import SpeedQPConfig
+from lonplan.planning.result import Decision
+from lonplan.planning.st import EgoPath, STFootprint, speed_bounds, st_footprints
 from lonplan.timing import TimedTrajectory
 
 EGO_LENGTH, EGO_HALF = 4.6, 0.9 + 0.3  # half width plus the corridor margin
@@ -65,3 +68,73 @@ def test_a_car_outside_a_turn_that_the_strip_misses_but_the_corners_sweep_is_in_
     outer_side = np.sqrt((6.0 - EGO_HALF - 0.15) ** 2 - 2.0**2)
     inside = {"car": [_parked(tuple(bend + (outer_side - 0.9) * toward), heading)]}
     assert st_footprints(path, inside, times, EGO_HALF, ego_length_m=EGO_LENGTH) == []
+
+
+def _footprint(actor_id: str, p: float, steps: range, s_lo: float, s_hi: float) -> STFootprint:
+    present = np.zeros(81, dtype=bool)
+    present[list(steps)] = True
+    lo, hi = np.where(present, s_lo, np.nan), np.where(present, s_hi, np.nan)
+    return STFootprint(actor_id, 0, p, present, lo, hi)
+
+
+def test_an_overtake_that_conflicts_with_a_hard_yield_becomes_a_yield_even_when_soft():
+    # The ego at 10 m/s must stop for a certain car crossing 16-21 m ahead from 1.5 s to
+    # 4 s (YIELD: s <= 11.7 m until then). A less likely car (p = 0.2) is predicted to
+    # come to stand across the path at 8-11 m from 3 s on: the free profile is long past
+    # it by then (an OVERTAKE: s >= 15.3 m), but the ego cannot be past it, since it
+    # waits for the first car. Kept as a soft overtake, it had the ego wait at 11.7 m,
+    # inside where the second car stands; it is a (soft) yield: stay behind it.
+    t = np.arange(81) * 0.1
+    s_free = 10.0 * t
+    s_min = np.where(t < 10 / 6, 10 * t - 3 * t**2, 100 / 12)  # 6 m/s^2 to a stop
+    s_max = 10.0 * t + 1.0 * t**2
+    crossing = _footprint("crossing", 0.9, range(15, 41), 16.0, 21.0)
+    standing = _footprint("standing", 0.2, range(30, 81), 8.0, 11.0)
+    config = SpeedQPConfig()
+    sb = speed_bounds(
+        [crossing, standing], s_free, EGO_LENGTH, np.full(81, np.inf), 200.0, config,
+        s_max, s_min,
+    )  # fmt: skip
+    assert sb.decisions[("crossing", 0)] is Decision.YIELD
+    assert sb.decisions[("standing", 0)] is Decision.YIELD
+    assert np.all(np.isneginf(sb.soft_lower_m)) and np.all(np.isneginf(sb.hard_lower_m))
+    # behind the standing car, or as near as the hardest braking gets (soft bounds ask
+    # no more than that)
+    behind = np.maximum(8.0 - EGO_LENGTH / 2 - config.min_gap_m, s_min[30:] + 0.1)
+    assert np.all(sb.soft_upper_m[30:] <= behind + 1e-9)
+    assert sb.hard_upper_m[40] == pytest.approx(16.0 - EGO_LENGTH / 2 - config.min_gap_m)
+    # alone, the standing car is overtaken: the ego is past it long before it stops
+    alone = speed_bounds(
+        [standing], s_free, EGO_LENGTH, np.full(81, np.inf), 200.0, config, s_max, s_min
+    )
+    assert alone.decisions[("standing", 0)] is Decision.OVERTAKE
+
+
+def _decided(fp: STFootprint, kept: dict[str, Decision] | None = None) -> Decision:
+    t = np.arange(81) * 0.1
+    s_min = np.where(t < 10 / 6, 10 * t - 3 * t**2, 100 / 12)
+    sb = speed_bounds(
+        [fp], 10.0 * t, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(),
+        10.0 * t + t**2, s_min, kept=kept,
+    )  # fmt: skip
+    return sb.decisions[(fp.actor_id, 0)]
+
+
+def test_a_remembered_decision_is_kept_with_hysteresis():
+    # The free profile (10 m/s) has its rear at 17.7 m at 2 s, where a car crosses.
+    rear = 20.0 - EGO_LENGTH / 2
+    # Its front 3 m behind the rear: a new decision asks for 4 m (a follower, ignored);
+    # one overtaken last cycle stays overtaken (the free profile still meets the bound).
+    behind = _footprint("car", 0.9, range(20, 26), rear - 5.0, rear - 3.0)
+    assert _decided(behind) is Decision.IGNORE
+    assert _decided(behind, {"car": Decision.OVERTAKE}) is Decision.OVERTAKE
+    assert _decided(behind, {"car": Decision.YIELD}) is Decision.IGNORE  # past the 2 m band
+    # Its front 0.5 m behind the rear: a new decision is a follower, a remembered yield
+    # holds (the ego brakes on behind it); so does one merely 1.5 m behind.
+    close = _footprint("car", 0.9, range(20, 41), rear - 1.5, rear - 0.5)
+    assert _decided(close) is Decision.IGNORE
+    assert _decided(close, {"car": Decision.YIELD}) is Decision.YIELD
+    # Far behind (10 m): overtaken, whatever was remembered.
+    far = _footprint("car", 0.9, range(20, 26), rear - 12.0, rear - 10.0)
+    assert _decided(far, {"car": Decision.YIELD}) is Decision.OVERTAKE
+    assert _decided(far, {"other": Decision.YIELD}) is Decision.OVERTAKE
