@@ -75,8 +75,12 @@ from lonplan.timing import TimedTrajectory
 _MIN_WEIGHT = 1e-2  # slack weight floor (times w_slack) where a row binds nothing
 _REACH_MARGIN_M = 0.1
 _RELAX_MARGIN_M = 1.0
-# The overtake test's margin in minimum gaps after a remembered decision (2 without one).
-_OVERTAKE_MARGIN_GAPS = {Decision.OVERTAKE: 1.0, Decision.YIELD: 3.0}
+# The overtake test's margin in minimum gaps, by the actor's remembered decision.
+_OVERTAKE_MARGIN_GAPS: dict[Decision | None, float] = {
+    None: 2.0,
+    Decision.OVERTAKE: 1.0,
+    Decision.YIELD: 3.0,
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -476,7 +480,7 @@ def _decide(
     if not m.any():
         return Decision.IGNORE, m
     gap = config.min_gap_m
-    margin = _OVERTAKE_MARGIN_GAPS.get(kept, 2.0) * gap
+    margin = _OVERTAKE_MARGIN_GAPS.get(kept, 2.0) * gap  # 2 after another decision
     ahead = bool((s_free_m[m] - half - margin >= fp.s_hi_m[m]).all())
     if ahead and not force_yield:
         return Decision.OVERTAKE, m
