@@ -70,6 +70,21 @@ def test_a_car_outside_a_turn_that_the_strip_misses_but_the_corners_sweep_is_in_
     assert st_footprints(path, inside, times, EGO_HALF, ego_length_m=EGO_LENGTH) == []
 
 
+# The ego at 10 m/s: its free profile, the hardest braking (6 m/s^2 to a stop) and the
+# strongest acceleration (2 m/s^2) over the speed QP's 81 steps.
+_T = np.arange(81) * 0.1
+_S_FREE = 10.0 * _T
+_S_MIN = np.where(_T < 10 / 6, 10 * _T - 3 * _T**2, 100 / 12)
+_S_MAX = 10.0 * _T + _T**2
+
+
+def _bounds(footprints: list[STFootprint], kept: dict[str, Decision] | None = None):
+    return speed_bounds(
+        footprints, _S_FREE, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(),
+        _S_MAX, _S_MIN, kept=kept,
+    )  # fmt: skip
+
+
 def _footprint(actor_id: str, p: float, steps: range, s_lo: float, s_hi: float) -> STFootprint:
     present = np.zeros(81, dtype=bool)
     present[list(steps)] = True
@@ -84,40 +99,25 @@ def test_an_overtake_that_conflicts_with_a_hard_yield_becomes_a_yield_even_when_
     # it by then (an OVERTAKE: s >= 15.3 m), but the ego cannot be past it, since it
     # waits for the first car. Kept as a soft overtake, it had the ego wait at 11.7 m,
     # inside where the second car stands; it is a (soft) yield: stay behind it.
-    t = np.arange(81) * 0.1
-    s_free = 10.0 * t
-    s_min = np.where(t < 10 / 6, 10 * t - 3 * t**2, 100 / 12)  # 6 m/s^2 to a stop
-    s_max = 10.0 * t + 1.0 * t**2
     crossing = _footprint("crossing", 0.9, range(15, 41), 16.0, 21.0)
     standing = _footprint("standing", 0.2, range(30, 81), 8.0, 11.0)
     config = SpeedQPConfig()
-    sb = speed_bounds(
-        [crossing, standing], s_free, EGO_LENGTH, np.full(81, np.inf), 200.0, config,
-        s_max, s_min,
-    )  # fmt: skip
+    sb = _bounds([crossing, standing])
     assert sb.decisions[("crossing", 0)] is Decision.YIELD
     assert sb.decisions[("standing", 0)] is Decision.YIELD
     assert np.all(np.isneginf(sb.soft_lower_m)) and np.all(np.isneginf(sb.hard_lower_m))
     # behind the standing car, or as near as the hardest braking gets (soft bounds ask
     # no more than that)
-    behind = np.maximum(8.0 - EGO_LENGTH / 2 - config.min_gap_m, s_min[30:] + 0.1)
+    behind = np.maximum(8.0 - EGO_LENGTH / 2 - config.min_gap_m, _S_MIN[30:] + 0.1)
     assert np.all(sb.soft_upper_m[30:] <= behind + 1e-9)
     assert sb.hard_upper_m[40] == pytest.approx(16.0 - EGO_LENGTH / 2 - config.min_gap_m)
     # alone, the standing car is overtaken: the ego is past it long before it stops
-    alone = speed_bounds(
-        [standing], s_free, EGO_LENGTH, np.full(81, np.inf), 200.0, config, s_max, s_min
-    )
+    alone = _bounds([standing])
     assert alone.decisions[("standing", 0)] is Decision.OVERTAKE
 
 
 def _decided(fp: STFootprint, kept: dict[str, Decision] | None = None) -> Decision:
-    t = np.arange(81) * 0.1
-    s_min = np.where(t < 10 / 6, 10 * t - 3 * t**2, 100 / 12)
-    sb = speed_bounds(
-        [fp], 10.0 * t, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(),
-        10.0 * t + t**2, s_min, kept=kept,
-    )  # fmt: skip
-    return sb.decisions[(fp.actor_id, 0)]
+    return _bounds([fp], kept).decisions[(fp.actor_id, 0)]
 
 
 def test_a_remembered_decision_is_kept_with_hysteresis():
@@ -134,6 +134,9 @@ def test_a_remembered_decision_is_kept_with_hysteresis():
     close = _footprint("car", 0.9, range(20, 41), rear - 1.5, rear - 0.5)
     assert _decided(close) is Decision.IGNORE
     assert _decided(close, {"car": Decision.YIELD}) is Decision.YIELD
+    further = _footprint("car", 0.9, range(20, 41), rear - 2.5, rear - 1.5)
+    assert _decided(further) is Decision.IGNORE
+    assert _decided(further, {"car": Decision.YIELD}) is Decision.YIELD
     # Far behind (10 m): overtaken, whatever was remembered.
     far = _footprint("car", 0.9, range(20, 26), rear - 12.0, rear - 10.0)
     assert _decided(far, {"car": Decision.YIELD}) is Decision.OVERTAKE
