@@ -27,6 +27,7 @@ from lonplan.planning.result import (
     PathPlan,
     PlanResult,
     PlanStatus,
+    RememberedDecision,
     SolveTimes,
 )
 
@@ -50,6 +51,7 @@ __all__ = [
     "QPResult",
     "QPStatus",
     "ReferenceLine",
+    "RememberedDecision",
     "SolveTimes",
     "SolverConfig",
     "SpeedQP",

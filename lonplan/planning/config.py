@@ -279,9 +279,15 @@ class SpeedQPConfig:
             within the ego's half width plus this of the ego's path.
         relax_weight: slack weight (times w_slack) of the hard constraints when the
             speed QP is re-solved relaxed.
-        decision_memory_s: an actor's last YIELD or OVERTAKE is remembered this long (also
-            across cycles where its footprint misses the path): the yield / overtake test
-            then keeps it with hysteresis (:mod:`lonplan.planning.st`); 0: no memory.
+        decision_memory_s: a footprint's last YIELD or OVERTAKE is remembered this long
+            (also across cycles where the footprint misses the path): the yield / overtake
+            test then keeps it with hysteresis (:mod:`lonplan.planning.st`); 0: no memory.
+        keep_speed_bracket: an actor's footprints include it keeping its current speed
+            along each of its paths (:func:`lonplan.planning.st.keeping_speed`), beside its
+            timing brackets. Off: in LON's 99 spider episodes (README, runs/sim70) it
+            cost 2.7 m of progress per episode for no fewer near misses.
+        decision_match_m: a footprint is the remembered one of its actor whose conflict
+            point (where it first meets the ego's path) lies nearest, within this.
     """
 
     dt_s: float = 0.1
@@ -304,6 +310,8 @@ class SpeedQPConfig:
     corridor_margin_m: float = 0.3
     relax_weight: float = 10.0
     decision_memory_s: float = 1.0
+    decision_match_m: float = 4.0
+    keep_speed_bracket: bool = False
 
     def __post_init__(self) -> None:
         owner = "SpeedQPConfig"
@@ -330,6 +338,7 @@ class SpeedQPConfig:
             corridor_margin_m=self.corridor_margin_m,
             relax_weight=self.relax_weight,
             decision_memory_s=self.decision_memory_s,
+            decision_match_m=self.decision_match_m,
         )
         _require(self.w_v + self.w_a > 0, f"{owner}: w_v + w_a must be > 0")
         _require(self.w_slack > 0, f"{owner}.w_slack must be > 0, got {self.w_slack}")

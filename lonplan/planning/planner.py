@@ -91,9 +91,17 @@ from lonplan.planning.result import (
     PathPlan,
     PlanResult,
     PlanStatus,
+    RememberedDecision,
     SolveTimes,
 )
-from lonplan.planning.st import EgoPath, SpeedBounds, free_profile, speed_bounds, st_footprints
+from lonplan.planning.st import (
+    EgoPath,
+    SpeedBounds,
+    conflict_points,
+    free_profile,
+    speed_bounds,
+    st_footprints,
+)
 from lonplan.scene import Scene
 
 if TYPE_CHECKING:
@@ -501,10 +509,13 @@ class Planner:
         half_w = ego.width_m / 2 + cfg.speed.corridor_margin_m
         skip = frozenset({scene.sdv_id or "", *(a.actor_id for a in statics)})
         footprints = st_footprints(
-            ego_path, cost_map.trajectories, times, half_w, skip, ego_length_m=ego.length_m
-        )
+            ego_path, cost_map.trajectories, times, half_w, skip,
+            ego_length_m=ego.length_m, keep_speed=cfg.speed.keep_speed_bracket,
+        )  # fmt: skip
         reach = _reach(v0, a0, cfg, len(times))
         memory = self._decision_memory(scene, t)
+        points = conflict_points(ego_path, footprints)
+        recalled = _recalled(memory, points, cfg.speed.decision_match_m)
         sb = speed_bounds(
             footprints,
             s_free,
@@ -514,9 +525,9 @@ class Planner:
             cfg.speed,
             reach.s_max_m,
             reach.s_min_m,
-            kept={actor_id: decision for actor_id, (decision, _) in memory.items()},
+            kept={key: memory[j].decision for key, j in recalled.items()},
         )
-        memory = _remembered(memory, sb.decisions, float(scene.timestamps_s[t]))
+        memory = _remembered(memory, recalled, sb.decisions, points, float(scene.timestamps_s[t]))
         for (actor_id, _), decision in sb.decisions.items():
             if decision.rank > decisions.get(actor_id, Decision.IGNORE).rank:
                 decisions[actor_id] = decision
@@ -740,18 +751,14 @@ class Planner:
             return None
         return prev, elapsed
 
-    def _decision_memory(self, scene: Scene, t: int) -> dict[str, tuple[Decision, float]]:
+    def _decision_memory(self, scene: Scene, t: int) -> tuple[RememberedDecision, ...]:
         """The recent previous plan's remembered decisions younger than their memory."""
         recent = self._recent_previous(scene, t)
         if recent is None:
-            return {}
+            return ()
         now = float(scene.timestamps_s[t])
         keep = self.config.speed.decision_memory_s
-        return {
-            actor_id: (decision, at)
-            for actor_id, (decision, at) in recent[0].decision_memory.items()
-            if now - at <= keep
-        }
+        return tuple(r for r in recent[0].decision_memory if now - r.time_s <= keep)
 
     def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
         """The previous plan's path curvature where the ego is now, if any.
@@ -1231,27 +1238,53 @@ def _with_total(result: PlanResult, total_s: float) -> PlanResult:
 _PLANNERS: dict[PlanConfig, Planner] = {}
 
 
+def _recalled(
+    memory: Sequence[RememberedDecision],
+    points: Mapping[tuple[str, int], tuple[float, float]],
+    radius_m: float,
+) -> dict[tuple[str, int], int]:
+    """Footprint (actor id, trajectory index) -> index into ``memory`` of its entry.
+
+    A footprint's entry is its actor's whose conflict point lies nearest to the
+    footprint's (``points``), within ``radius_m``; a footprint without one is new.
+    """
+    out: dict[tuple[str, int], int] = {}
+    for key, (x, y) in points.items():
+        near = [
+            (np.hypot(r.conflict_xy[0] - x, r.conflict_xy[1] - y), j)
+            for j, r in enumerate(memory)
+            if r.actor_id == key[0]
+        ]
+        dist, j = min(near, default=(np.inf, -1))
+        if dist <= radius_m:
+            out[key] = j
+    return out
+
+
 def _remembered(
-    memory: Mapping[str, tuple[Decision, float]],
+    memory: Sequence[RememberedDecision],
+    recalled: Mapping[tuple[str, int], int],
     decided: Mapping[tuple[str, int], Decision],
+    points: Mapping[tuple[str, int], tuple[float, float]],
     now_s: float,
-) -> dict[str, tuple[Decision, float]]:
+) -> tuple[RememberedDecision, ...]:
     """``memory`` updated with a cycle's footprint decisions (keyed (actor id, path)).
 
-    An actor decided this cycle is remembered by its most constraining YIELD or OVERTAKE,
-    or forgotten where it has neither (it no longer conflicts); an actor without a
-    footprint this cycle keeps its older entry (a path probability or timing that misses
-    the path for a cycle or two must not reset the hysteresis).
+    Every footprint decided YIELD or OVERTAKE this cycle is remembered at its conflict
+    point; an entry that a footprint of this cycle recalled (``recalled``, from
+    :func:`_recalled`) is replaced by it, or forgotten where that footprint has neither
+    (it no longer conflicts). An entry that no footprint recalled stays: a path whose
+    probability or timing misses the ego's path for a cycle or two must not reset the
+    hysteresis.
     """
-    out = dict(memory)
-    for actor_id in {actor_id for actor_id, _ in decided}:
-        out.pop(actor_id, None)
-    for (actor_id, _), decision in decided.items():
-        if decision in (Decision.YIELD, Decision.OVERTAKE):
-            held = out.get(actor_id)
-            if held is None or decision.rank > held[0].rank:
-                out[actor_id] = (decision, now_s)
-    return out
+    replaced = set(recalled.values())
+    kept = [r for j, r in enumerate(memory) if j not in replaced]
+    new = [
+        RememberedDecision(key[0], decision, now_s, points[key])
+        for key, decision in decided.items()
+        if decision in (Decision.YIELD, Decision.OVERTAKE)
+    ]
+    return (*kept, *new)
 
 
 def plan(

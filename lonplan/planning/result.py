@@ -65,6 +65,26 @@ class Decision(str, enum.Enum):
         return list(Decision).index(self)
 
 
+@dataclass(frozen=True)
+class RememberedDecision:
+    """A YIELD or OVERTAKE of one of an actor's footprints, for the decisions' hysteresis.
+
+    Attributes:
+        actor_id: the actor.
+        decision: YIELD or OVERTAKE.
+        time_s: the scene time it was decided at.
+        conflict_xy: (x, y) world point of the ego's path where the footprint first meets
+            it. A later cycle recognizes the footprint by it, whatever index its timed
+            trajectory has then: an actor's paths (straight on, turning) meet the ego's
+            path at different places, and one path's yield must not carry over to another.
+    """
+
+    actor_id: str
+    decision: Decision
+    time_s: float
+    conflict_xy: tuple[float, float]
+
+
 def _check_shapes(owner: str, obj: object, names: tuple[str, ...], n: int) -> None:
     for name in names:
         value = np.asarray(getattr(obj, name), dtype=np.float64)
@@ -196,9 +216,9 @@ class PlanResult:
         route_lanes: the route the reference line follows.
         scene_id / sdv_id / t_index / time_s: where and when it was planned (``time_s`` is
             the scene's timestamp at ``t_index``).
-        decision_memory: actor id -> (its last YIELD or OVERTAKE, the ``time_s`` it was
-            decided at), within ``SpeedQPConfig.decision_memory_s``: what the next cycle's
-            yield / overtake test keeps with hysteresis.
+        decision_memory: the footprints' last YIELDs and OVERTAKEs within
+            ``SpeedQPConfig.decision_memory_s``: what the next cycle's yield / overtake
+            test keeps with hysteresis.
     """
 
     status: PlanStatus
@@ -214,7 +234,7 @@ class PlanResult:
     sdv_id: str
     t_index: int
     time_s: float
-    decision_memory: Mapping[str, tuple[Decision, float]] = field(default_factory=dict, repr=False)
+    decision_memory: tuple[RememberedDecision, ...] = field(default=(), repr=False)
 
     @property
     def ok(self) -> bool:

@@ -9,7 +9,9 @@ passing a turning ego there is in its way); the clipped polygon's range of arc l
 footprint ``[s_lo(t), s_hi(t)]`` (empty when the box misses the corridor). The early and
 late profiles of a trajectory (its timing brackets) are projected the same way and joined
 (the hull of the intervals at each t), so that the uncertain timing widens the footprint
-along t. Times past a profile's last sample have no footprint from it.
+along t; so is the actor keeping its current speed along the same path (the planner's
+``SpeedQPConfig.keep_speed_bracket``). Times past a profile's last sample have no
+footprint from it.
 
 Decision rule (no DP; decided once per footprint, before the QP):
 
@@ -22,14 +24,17 @@ Decision rule (no DP; decided once per footprint, before the QP):
   of the footprint by twice the minimum gap at every time the footprint exists: the ego
   would pass first without speeding up (a crossing behind it, a slower car that merges
   in behind it). Constraint ``s(t) >= s_hi(t) + L/2 + min_gap``.
-- Hysteresis, on the actor's last YIELD or OVERTAKE within ``decision_memory_s``: an
+- Hysteresis, on the footprint's last YIELD or OVERTAKE within ``decision_memory_s``: an
   OVERTAKE is kept while the free profile clears the footprint by one minimum gap (it
   still meets the constraint: no speeding up), and a YIELD turns into an OVERTAKE only
   at three minimum gaps, and into a follower only one gap further behind the free
   profile's rear (or where even the hardest braking cannot stay behind the footprint,
   as before). The timed paths' probabilities and timing change a little each cycle;
   without it, a footprint near a margin flipped the decision from cycle to cycle, and
-  the ego alternated between speeding up to pass and braking to stay behind.
+  the ego alternated between speeding up to pass and braking to stay behind. A footprint
+  is recognized across cycles by its conflict point (:func:`conflict_points`), not by the
+  actor: a remembered yield to one of a car's paths once turned its other two, one
+  overtaken and one behind the ego's rear, into yields that no braking met.
 - IGNORE: otherwise, a footprint that first appears behind the free profile's rear is
   a follower that would catch up from behind: it is its to yield. Also trajectories with
   probability below ``p_ignore``.
@@ -41,6 +46,10 @@ Decision rule (no DP; decided once per footprint, before the QP):
   soft OVERTAKE was once exempt: an ego that must wait for a certain car then waited
   inside the footprint of a less likely one (a car predicted to stand across its path
   in a junction), which the slack of its soft bound allowed.
+- Dilemma zone: a footprint that even the hardest braking cannot stay behind by the
+  minimum gap, but that the strongest acceleration passes by it, is an OVERTAKE (unless
+  it conflicts, as above). Yielding to it only stopped the ego inside where the actor
+  was to come: an ego inside a junction, a car predicted late onto a path across its own.
 - YIELD: otherwise. Constraint ``s(t) <= max(0, s_lo(t) - L/2 - min_gap)`` at the
   footprint's times (never behind where the ego is: a stopped ego waits in place); since
   v >= 0 this also keeps the ego behind it before it arrives.
@@ -166,6 +175,55 @@ class STFootprint:
     dt_s: float = 0.1
 
 
+def conflict_points(
+    path: EgoPath, footprints: Sequence[STFootprint]
+) -> dict[tuple[str, int], tuple[float, float]]:
+    """(actor id, trajectory index) -> where each footprint first meets the ego's path.
+
+    The world point of the path at the middle of the footprint's first arc-length range:
+    a crossing's entry stays in place from cycle to cycle while its timing moves.
+    """
+    out: dict[tuple[str, int], tuple[float, float]] = {}
+    for fp in footprints:
+        first = int(np.argmax(fp.present))
+        s = float(np.clip((fp.s_lo_m[first] + fp.s_hi_m[first]) / 2, 0.0, path.length_m))
+        out[(fp.actor_id, fp.index)] = (
+            float(np.interp(s, path.arc_m, path.xy_m[:, 0])),
+            float(np.interp(s, path.arc_m, path.xy_m[:, 1])),
+        )
+    return out
+
+
+def keeping_speed(traj: TimedTrajectory) -> TimedTrajectory:
+    """The actor keeping its current speed along its trajectory's path, at its times.
+
+    The path is the farthest of the trajectory's profiles (its early one where it has
+    one), extended straight along its last heading. A bracket of the footprints: a
+    prediction that has a fast car slow down (towards a junction, say) must not let the
+    ego plan on the time it would lose.
+    """
+    far = traj.early if traj.early is not None else traj
+    step = np.linalg.norm(np.diff(far.xy_m, axis=0), axis=1)
+    keep = np.concatenate([[True], step > 1e-6])  # a held stop repeats its last sample
+    xy, heading = far.xy_m[keep], np.unwrap(far.heading_rad[keep])
+    arc = np.concatenate([[0.0], np.cumsum(step[keep[1:]])])
+    s = float(max(traj.v_mps[0], 0.0)) * (traj.t_s - traj.t_s[0])
+    out_xy = np.stack([np.interp(s, arc, xy[:, k]) for k in range(2)], axis=1)
+    beyond = s > arc[-1]
+    direction = np.array([np.cos(heading[-1]), np.sin(heading[-1])])
+    out_xy[beyond] = xy[-1] + (s[beyond] - arc[-1])[:, None] * direction
+    return dataclasses.replace(
+        traj,
+        s_m=s,
+        xy_m=out_xy,
+        heading_rad=np.interp(s, arc, heading),
+        v_mps=np.full_like(s, max(float(traj.v_mps[0]), 0.0)),
+        a_mps2=np.zeros_like(s),
+        early=None,
+        late=None,
+    )
+
+
 def _poses(traj: TimedTrajectory, times_s: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """Interpolated (T,2) centers, (T,) headings and (T,) validity at the QP's times."""
     t = traj.t_s - traj.t_s[0]
@@ -213,6 +271,7 @@ def st_footprints(
     half_width_m: float,
     skip: frozenset[str] = frozenset(),
     ego_length_m: float = 0.0,
+    keep_speed: bool = False,
 ) -> list[STFootprint]:
     """Footprints of every trajectory that meets the ego's corridor (see the module docstring).
 
@@ -224,6 +283,8 @@ def st_footprints(
         skip: actor ids left out (the SDV, static actors handled as bounds or fences).
         ego_length_m: the ego's length; in curves the corridor widens on the outer side by
             what its corners sweep (:meth:`EgoPath.swept_widening`). 0: a straight strip.
+        keep_speed: join each trajectory's constant-speed profile (:func:`keeping_speed`)
+            to its timing brackets.
     """
     n = len(times_s)
     dt = float(times_s[1] - times_s[0]) if n > 1 else 0.1
@@ -235,7 +296,7 @@ def st_footprints(
             continue
         for index, traj in enumerate(trajs):
             owners.append((actor_id, index, float(traj.probability)))
-            for prof in (traj, traj.early, traj.late):
+            for prof in (traj, traj.early, traj.late, keeping_speed(traj) if keep_speed else None):
                 if prof is None:
                     continue
                 p_xy, p_heading, p_valid = _poses(prof, times_s)
@@ -464,12 +525,15 @@ def _decide(
     config: SpeedQPConfig,
     force_yield: bool,
     kept: Decision | None = None,
+    s_farthest_m: FloatArray | None = None,
 ) -> tuple[Decision, np.ndarray]:
     """One footprint's decision and the steps (T,) it constrains (see the module docstring).
 
     ``s_nearest_m`` (T,): the nearest the ego can be (hardest braking), against which a
-    forced yield's footprint is tested for being behind. ``kept``: the actor's remembered
-    YIELD or OVERTAKE, which sets the overtake test's margin.
+    forced yield's footprint is tested for being behind. ``kept``: the footprint's
+    remembered YIELD or OVERTAKE, which sets the overtake test's margin.
+    ``s_farthest_m`` (T,): the farthest the ego can be (strongest acceleration), if known,
+    for the dilemma zone: a yield that no braking meets is an overtake where it reaches.
     """
     m = fp.present.copy()
     if fp.probability < config.p_ignore:
@@ -494,6 +558,11 @@ def _decide(
         rear = max(rear - gap, s_nearest_m[first] - half)
     if fp.s_hi_m[first] < rear:
         return Decision.IGNORE, m
+    if not force_yield and s_farthest_m is not None:
+        cannot_stay_behind = (s_nearest_m[m] > fp.s_lo_m[m] - half - gap).any()
+        can_pass = (s_farthest_m[m] - _REACH_MARGIN_M - half - gap >= fp.s_hi_m[m]).all()
+        if cannot_stay_behind and can_pass:
+            return Decision.OVERTAKE, m
     return Decision.YIELD, m
 
 
@@ -506,7 +575,7 @@ def speed_bounds(
     config: SpeedQPConfig,
     s_max_m: FloatArray | None = None,
     s_min_m: FloatArray | None = None,
-    kept: Mapping[str, Decision] | None = None,
+    kept: Mapping[tuple[str, int], Decision] | None = None,
 ) -> SpeedBounds:
     """Decide every footprint and assemble the QP's s-bounds (see the module docstring).
 
@@ -526,7 +595,8 @@ def speed_bounds(
         s_min_m: (T,) the nearest the ego can be (hardest braking), if known: a soft upper
             bound never asks for less, nor a soft lower bound for more than ``s_max_m``
             (:meth:`SpeedBounds.soft_within_reach`).
-        kept: actor id -> its remembered YIELD or OVERTAKE (the decisions' hysteresis).
+        kept: (actor id, trajectory index) -> the footprint's remembered YIELD or
+            OVERTAKE (the decisions' hysteresis).
     """
     force: set[tuple[str, int]] = set()
     nearest = s_free_m if s_min_m is None else s_min_m
@@ -559,7 +629,7 @@ def _assemble(
     config: SpeedQPConfig,
     force_yield: set[tuple[str, int]],
     s_max_m: FloatArray | None,
-    kept: Mapping[str, Decision],
+    kept: Mapping[tuple[str, int], Decision],
 ) -> tuple[SpeedBounds, set[tuple[str, int]]]:
     n = len(s_free_m)
     half = ego_length_m / 2
@@ -575,7 +645,7 @@ def _assemble(
     for fp in footprints:
         key = (fp.actor_id, fp.index)
         decision, m = _decide(
-            fp, s_free_m, s_nearest_m, half, config, key in force_yield, kept.get(fp.actor_id)
+            fp, s_free_m, s_nearest_m, half, config, key in force_yield, kept.get(key), s_max_m
         )
         decisions[key] = decision
         hard = fp.probability >= config.p_hard

@@ -251,7 +251,10 @@ def plan_footprints(
     skip = frozenset({result.sdv_id, *static})
     sdv = scene.track(result.sdv_id)
     half_w = sdv.width_m / 2 + config.speed.corridor_margin_m
-    return st_footprints(ego_path, trajectories, times, half_w, skip, ego_length_m=sdv.length_m)
+    return st_footprints(
+        ego_path, trajectories, times, half_w, skip,
+        ego_length_m=sdv.length_m, keep_speed=config.speed.keep_speed_bracket,
+    )  # fmt: skip
 
 
 def _draw_occupancy(ax: Axes, cost_map: CostMap) -> None:

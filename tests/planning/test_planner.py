@@ -18,10 +18,11 @@ from lonplan.planning import (
     Planner,
     PlanResult,
     PlanStatus,
+    RememberedDecision,
     plan,
 )
 from lonplan.planning.obstacles import StaticActor, first_contact
-from lonplan.planning.planner import _remembered
+from lonplan.planning.planner import _recalled, _remembered
 from lonplan.planning.qp import QPResult, QPStatus
 from lonplan.scene import ActorKind, Scene, Track
 from tests.planning.scenes import (
@@ -183,32 +184,59 @@ def test_yields_to_a_crossing_car_it_would_meet():
 
 
 def test_a_yield_or_overtake_is_remembered_for_a_while():
-    """The yield / overtake test's hysteresis (lonplan.planning.st) needs each actor's
-    last YIELD or OVERTAKE: kept across cycles where its footprint misses the path, for
-    ``decision_memory_s``, of the same scene's SDV only."""
+    """The yield / overtake test's hysteresis (lonplan.planning.st) needs each footprint's
+    last YIELD or OVERTAKE at its conflict point: for ``decision_memory_s``, of the same
+    scene's SDV only."""
     planner = Planner()
     sc, _, first = run([crossing(EGO_X + 40.0, 3.0)], lane_map=single_lane(), planner=planner)
     now = first.time_s
-    assert first.decision_memory == {"cross": (Decision.YIELD, now)}
-    memory = {"cross": (Decision.YIELD, now - 0.9), "old": (Decision.OVERTAKE, now - 1.1)}
-    planner.previous = dataclasses.replace(first, time_s=now - 0.2, decision_memory=memory)
-    assert planner._decision_memory(sc, first.t_index) == {"cross": memory["cross"]}
+    (entry,) = first.decision_memory
+    assert (entry.actor_id, entry.decision, entry.time_s) == ("cross", Decision.YIELD, now)
+    # where the car crosses the ego's lane (its width 1.9 m and the ego's corridor)
+    assert abs(entry.conflict_xy[0] - (EGO_X + 40.0)) < 1.5 and abs(entry.conflict_xy[1]) < 0.1
+    young = dataclasses.replace(entry, time_s=now - 0.9)
+    old = dataclasses.replace(entry, actor_id="old", time_s=now - 1.1)
+    planner.previous = dataclasses.replace(first, time_s=now - 0.2, decision_memory=(young, old))
+    assert planner._decision_memory(sc, first.t_index) == (young,)
     planner.previous = dataclasses.replace(planner.previous, sdv_id="another")
-    assert planner._decision_memory(sc, first.t_index) == {}
-    # A cycle's decisions: decided otherwise, forgotten; without a footprint, kept; the
-    # most constraining of an actor's paths.
+    assert planner._decision_memory(sc, first.t_index) == ()
+
+
+def test_each_footprint_recalls_the_decision_at_its_conflict_point():
+    """An actor's paths meet the ego's path at different places: each footprint recalls
+    its actor's entry nearest to its own conflict point (within decision_match_m), never
+    another actor's. In episode 26 of the spider closed loop a yield to one of car 150's
+    paths, recalled for its other two, turned the most likely one, overtaken a cycle
+    before, into a yield that no braking met (the speed QP was relaxed)."""
+    yield_, overtake, ignore = Decision.YIELD, Decision.OVERTAKE, Decision.IGNORE
+    memory = (
+        RememberedDecision("car", yield_, 1.0, (10.0, 0.0)),
+        RememberedDecision("car", overtake, 1.0, (20.0, 0.0)),
+        RememberedDecision("gone", overtake, 1.0, (5.0, 0.0)),
+    )
+    points = {
+        ("car", 0): (19.0, 1.0),  # its overtaken path, renumbered
+        ("car", 1): (13.5, 0.0),  # its yielded path, the conflict point moved 3.5 m
+        ("car", 2): (50.0, 0.0),  # a new path
+        ("new", 0): (10.0, 0.0),  # another actor at the yield's point
+    }
+    radius = PLAN_DEFAULT.speed.decision_match_m
+    recalled = _recalled(memory, points, radius)
+    assert recalled == {("car", 0): 1, ("car", 1): 0}
+    assert _recalled(memory, {("car", 0): (14.5, 0.0)}, radius) == {}  # 4.5 m from both
+    # decided otherwise, forgotten; recalled by none (the footprint missed the path this
+    # cycle), kept; decided YIELD or OVERTAKE, remembered now at its point
     decided = {
-        ("cross", 0): Decision.IGNORE,
-        ("new", 0): Decision.OVERTAKE,
-        ("new", 1): Decision.YIELD,
-        ("side", 0): Decision.OVERTAKE,
+        ("car", 0): ignore,
+        ("car", 1): yield_,
+        ("car", 2): overtake,
+        ("new", 0): Decision.ALONGSIDE,
     }
-    memory = {"cross": (Decision.YIELD, 1.0), "gone": (Decision.OVERTAKE, 1.0)}
-    assert _remembered(memory, decided, 1.2) == {
-        "gone": (Decision.OVERTAKE, 1.0),
-        "new": (Decision.YIELD, 1.2),
-        "side": (Decision.OVERTAKE, 1.2),
-    }
+    assert _remembered(memory, recalled, decided, points, 1.2) == (
+        RememberedDecision("gone", overtake, 1.0, (5.0, 0.0)),
+        RememberedDecision("car", yield_, 1.2, (13.5, 0.0)),
+        RememberedDecision("car", overtake, 1.2, (50.0, 0.0)),
+    )
 
 
 def test_passes_before_a_crossing_car_that_comes_late():

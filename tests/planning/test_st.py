@@ -7,7 +7,14 @@ import pytest
 from lonplan.geometry import box_corners
 from lonplan.planning.config import SpeedQPConfig
 from lonplan.planning.result import Decision
-from lonplan.planning.st import EgoPath, STFootprint, speed_bounds, st_footprints
+from lonplan.planning.st import (
+    EgoPath,
+    SpeedBounds,
+    STFootprint,
+    keeping_speed,
+    speed_bounds,
+    st_footprints,
+)
 from lonplan.timing import TimedTrajectory
 
 EGO_LENGTH, EGO_HALF = 4.6, 0.9 + 0.3  # half width plus the corridor margin
@@ -78,7 +85,9 @@ _S_MIN = np.where(_T < 10 / 6, 10 * _T - 3 * _T**2, 100 / 12)
 _S_MAX = 10.0 * _T + _T**2
 
 
-def _bounds(footprints: list[STFootprint], kept: dict[str, Decision] | None = None):
+def _bounds(
+    footprints: list[STFootprint], kept: dict[tuple[str, int], Decision] | None = None
+) -> SpeedBounds:
     return speed_bounds(
         footprints, _S_FREE, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(),
         _S_MAX, _S_MIN, kept=kept,
@@ -116,8 +125,9 @@ def test_an_overtake_that_conflicts_with_a_hard_yield_becomes_a_yield_even_when_
     assert alone.decisions[("standing", 0)] is Decision.OVERTAKE
 
 
-def _decided(fp: STFootprint, kept: dict[str, Decision] | None = None) -> Decision:
-    return _bounds([fp], kept).decisions[(fp.actor_id, 0)]
+def _decided(fp: STFootprint, kept: Decision | None = None, key: str = "car") -> Decision:
+    """``fp``'s decision, with ``kept`` remembered for the footprint (key, 0)."""
+    return _bounds([fp], None if kept is None else {(key, 0): kept}).decisions[(fp.actor_id, 0)]
 
 
 def test_a_remembered_decision_is_kept_with_hysteresis():
@@ -127,17 +137,76 @@ def test_a_remembered_decision_is_kept_with_hysteresis():
     # one overtaken last cycle stays overtaken (the free profile still meets the bound).
     behind = _footprint("car", 0.9, range(20, 26), rear - 5.0, rear - 3.0)
     assert _decided(behind) is Decision.IGNORE
-    assert _decided(behind, {"car": Decision.OVERTAKE}) is Decision.OVERTAKE
-    assert _decided(behind, {"car": Decision.YIELD}) is Decision.IGNORE  # past the 2 m band
+    assert _decided(behind, Decision.OVERTAKE) is Decision.OVERTAKE
+    assert _decided(behind, Decision.YIELD) is Decision.IGNORE  # past the 2 m band
     # Its front 0.5 m behind the rear: a new decision is a follower, a remembered yield
     # holds (the ego brakes on behind it); so does one merely 1.5 m behind.
     close = _footprint("car", 0.9, range(20, 41), rear - 1.5, rear - 0.5)
     assert _decided(close) is Decision.IGNORE
-    assert _decided(close, {"car": Decision.YIELD}) is Decision.YIELD
+    assert _decided(close, Decision.YIELD) is Decision.YIELD
     further = _footprint("car", 0.9, range(20, 41), rear - 2.5, rear - 1.5)
     assert _decided(further) is Decision.IGNORE
-    assert _decided(further, {"car": Decision.YIELD}) is Decision.YIELD
+    assert _decided(further, Decision.YIELD) is Decision.YIELD
     # Far behind (10 m): overtaken, whatever was remembered.
     far = _footprint("car", 0.9, range(20, 26), rear - 12.0, rear - 10.0)
-    assert _decided(far, {"car": Decision.YIELD}) is Decision.OVERTAKE
-    assert _decided(far, {"other": Decision.YIELD}) is Decision.OVERTAKE
+    assert _decided(far, Decision.YIELD) is Decision.OVERTAKE
+    assert _decided(far, Decision.YIELD, key="other") is Decision.OVERTAKE
+
+
+def test_a_yield_that_no_braking_meets_is_an_overtake_where_acceleration_passes():
+    # The dilemma zone. A long footprint across the path at 12-18.5 m from 2 s to 2.4 s:
+    # the free profile's rear (17.7 m at 2 s) does not clear it, the hardest braking
+    # (8.3 m) cannot stay 2 m behind it, the strongest acceleration (24 m) passes it.
+    # Yielding only stopped the ego inside where the actor comes; it goes on instead.
+    across = _footprint("across", 0.9, range(20, 25), 12.0, 18.5)
+    sb = _bounds([across])
+    assert sb.decisions[("across", 0)] is Decision.OVERTAKE
+    assert sb.hard_lower_m[20] == pytest.approx(18.5 + EGO_LENGTH / 2 + SpeedQPConfig().min_gap_m)
+    assert (sb.hard_lower_m <= _S_MAX - 0.1 + 1e-9).all()
+    # without the reach known, as before: a yield
+    alone = speed_bounds(
+        [across], _S_FREE, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(), None, _S_MIN
+    )
+    assert alone.decisions[("across", 0)] is Decision.YIELD
+    # a car standing 8 m ahead cannot be passed: a yield, braking as hard as it can
+    standing = _footprint("standing", 0.9, range(1, 81), 8.0, 12.6)
+    assert _bounds([standing]).decisions[("standing", 0)] is Decision.YIELD
+    # behind a car standing at 15 m, the ego cannot pass it: a yield again (it conflicts)
+    ahead = _footprint("ahead", 0.9, range(1, 81), 15.0, 19.6)
+    sb = _bounds([across, ahead])
+    assert sb.decisions[("ahead", 0)] is Decision.YIELD
+    assert sb.decisions[("across", 0)] is Decision.YIELD
+
+
+def _braking_across(v0: float = 12.0, decel: float = 3.0) -> TimedTrajectory:
+    """A car heading +x along y = 0 from x = -40 that brakes to a stop (held after)."""
+    t = np.arange(81) * 0.1
+    stop = v0 / decel
+    s = np.where(t < stop, v0 * t - decel * t**2 / 2, v0**2 / (2 * decel))
+    v = np.maximum(v0 - decel * t, 0.0)
+    xy = np.stack([s - 40.0, np.zeros(81)], axis=1)
+    return TimedTrajectory(
+        actor_id="car", probability=1.0, t_s=t, s_m=s, xy_m=xy, heading_rad=np.zeros(81),
+        v_mps=v, a_mps2=np.where(t < stop, -decel, 0.0), length_m=4.0, width_m=1.8,
+    )  # fmt: skip
+
+
+def test_a_footprint_also_holds_the_actor_keeping_its_speed():
+    # Predicted to brake from 12 m/s to a stop 24 m on (x = -16), the car keeps its speed
+    # instead: along its path, then straight on past its end, at 12 m/s throughout.
+    traj = _braking_across()
+    kept = keeping_speed(traj)
+    assert np.allclose(kept.s_m, 12.0 * traj.t_s) and np.allclose(kept.v_mps, 12.0)
+    assert np.allclose(kept.xy_m[:, 0], 12.0 * traj.t_s - 40.0) and np.allclose(kept.xy_m[:, 1], 0)
+    assert kept.early is None and kept.late is None and np.allclose(kept.a_mps2, 0.0)
+    # The ego's path runs north across x = 0: the braking car never gets there; keeping its
+    # speed, it crosses the corridor from about 3 s on (its front at -EGO_HALF at 3.0 s).
+    y = np.arange(-30.0, 30.0, 1.0)
+    path = EgoPath(y + 30.0, np.stack([np.zeros_like(y), y], axis=1), np.full_like(y, np.pi / 2))
+    times = np.arange(81) * 0.1
+    assert st_footprints(path, {"car": [traj]}, times, EGO_HALF) == []
+    (fp,) = st_footprints(path, {"car": [traj]}, times, EGO_HALF, keep_speed=True)
+    first = int(np.argmax(fp.present))
+    assert times[first] == pytest.approx((40.0 - 2.0 - EGO_HALF) / 12.0, abs=0.11)
+    assert fp.s_lo_m[first] == pytest.approx(30.0 - 0.9, abs=0.05)
+    assert fp.s_hi_m[first] == pytest.approx(30.0 + 0.9, abs=0.05)
