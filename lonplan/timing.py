@@ -134,8 +134,13 @@ class TimedTrajectory:
 
 
 @dataclass(frozen=True)
-class _Geometry:
-    """A centerline prepared for lookups: stations without repeats, unwrapped headings."""
+class PathGeometry:
+    """A centerline prepared for lookups: stations without repeats, unwrapped headings.
+
+    Attributes:
+        s: (S,) stations; xy: (S,2) points; seg_heading / seg_mid_s: (S-1,) each
+        segment's unwrapped heading and middle station.
+    """
 
     s: FloatArray  # (S,)
     xy: FloatArray  # (S,2)
@@ -143,7 +148,7 @@ class _Geometry:
     seg_mid_s: FloatArray  # (S-1,)
 
     @classmethod
-    def make(cls, centerline_m: FloatArray, stations_s_m: FloatArray) -> _Geometry:
+    def make(cls, centerline_m: FloatArray, stations_s_m: FloatArray) -> PathGeometry:
         xy = np.asarray(centerline_m, dtype=np.float64)
         s = np.asarray(stations_s_m, dtype=np.float64)
         if xy.ndim != 2 or xy.shape[1] != 2 or s.shape != (len(xy),):
@@ -303,7 +308,7 @@ def sample_profile(traj: ruckig.Trajectory, t_s: FloatArray) -> tuple[FloatArray
 
 
 def _speed_cap(
-    geometry: _Geometry,
+    geometry: PathGeometry,
     s_lo: float,
     s_hi: float,
     speed_limit_mps: FloatArray | None,
@@ -480,7 +485,7 @@ def time_along(
         raise ConfigError(f"probability must be in [0, 1], got {probability}")
     reach_time = horizon_s if reach_time_s is None else reach_time_s
     t_s = _check_times(horizon_s, dt_s, reach_time)
-    geometry = _Geometry.make(centerline_m, stations_s_m)
+    geometry = PathGeometry.make(centerline_m, stations_s_m)
     stations = np.asarray(stations_s_m, dtype=np.float64)
     if speed_limit_mps is not None and np.shape(speed_limit_mps) != stations.shape:
         raise ConfigError(

@@ -1251,11 +1251,11 @@ def _recalled(
     out: dict[tuple[str, int], int] = {}
     for key, (x, y) in points.items():
         near = [
-            (np.hypot(r.conflict_xy[0] - x, r.conflict_xy[1] - y), j)
+            (math.hypot(r.conflict_xy[0] - x, r.conflict_xy[1] - y), j)
             for j, r in enumerate(memory)
             if r.actor_id == key[0]
         ]
-        dist, j = min(near, default=(np.inf, -1))
+        dist, j = min(near, default=(math.inf, -1))
         if dist <= radius_m:
             out[key] = j
     return out

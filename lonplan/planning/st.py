@@ -79,7 +79,7 @@ from scipy.spatial import cKDTree
 from lonplan.geometry import FloatArray, box_corners
 from lonplan.planning.config import SpeedQPConfig, VehicleLimits
 from lonplan.planning.result import Decision
-from lonplan.timing import TimedTrajectory
+from lonplan.timing import PathGeometry, TimedTrajectory
 
 _MIN_WEIGHT = 1e-2  # slack weight floor (times w_slack) where a row binds nothing
 _REACH_MARGIN_M = 0.1
@@ -198,26 +198,25 @@ def keeping_speed(traj: TimedTrajectory) -> TimedTrajectory:
     """The actor keeping its current speed along its trajectory's path, at its times.
 
     The path is the farthest of the trajectory's profiles (its early one where it has
-    one), extended straight along its last heading. A bracket of the footprints: a
-    prediction that has a fast car slow down (towards a junction, say) must not let the
-    ego plan on the time it would lose.
+    one), extended straight along its last heading (:class:`lonplan.timing.PathGeometry`).
+    A bracket of the footprints: a prediction that has a fast car slow down (towards a
+    junction, say) must not let the ego plan on the time it would lose.
     """
     far = traj.early if traj.early is not None else traj
+    v0 = max(float(traj.v_mps[0]), 0.0)
+    s = v0 * (traj.t_s - traj.t_s[0])
     step = np.linalg.norm(np.diff(far.xy_m, axis=0), axis=1)
-    keep = np.concatenate([[True], step > 1e-6])  # a held stop repeats its last sample
-    xy, heading = far.xy_m[keep], np.unwrap(far.heading_rad[keep])
-    arc = np.concatenate([[0.0], np.cumsum(step[keep[1:]])])
-    s = float(max(traj.v_mps[0], 0.0)) * (traj.t_s - traj.t_s[0])
-    out_xy = np.stack([np.interp(s, arc, xy[:, k]) for k in range(2)], axis=1)
-    beyond = s > arc[-1]
-    direction = np.array([np.cos(heading[-1]), np.sin(heading[-1])])
-    out_xy[beyond] = xy[-1] + (s[beyond] - arc[-1])[:, None] * direction
+    if step.sum() <= 1e-9:  # a standing actor's profiles do not move: it stays
+        xy, heading = np.tile(far.xy_m[0], (len(s), 1)), np.full_like(s, far.heading_rad[0])
+    else:
+        geometry = PathGeometry.make(far.xy_m, np.concatenate([[0.0], np.cumsum(step)]))
+        xy, heading = geometry.point_at(s), geometry.heading_at(s)
     return dataclasses.replace(
         traj,
         s_m=s,
-        xy_m=out_xy,
-        heading_rad=np.interp(s, arc, heading),
-        v_mps=np.full_like(s, max(float(traj.v_mps[0]), 0.0)),
+        xy_m=xy,
+        heading_rad=heading,
+        v_mps=np.full_like(s, v0),
         a_mps2=np.zeros_like(s),
         early=None,
         late=None,
@@ -579,9 +578,9 @@ def speed_bounds(
 ) -> SpeedBounds:
     """Decide every footprint and assemble the QP's s-bounds (see the module docstring).
 
-    A hard OVERTAKE whose bound cannot be met (above a hard upper bound of the other
-    decisions at some step, or beyond ``s_max_m``) is turned into a YIELD, and the bounds
-    assembled again.
+    An OVERTAKE (hard or soft) whose bound cannot be met (above a hard upper bound of the
+    other decisions at some step, or beyond ``s_max_m``) is turned into a YIELD, and the
+    bounds assembled again.
 
     Args:
         footprints: from :func:`st_footprints`.

@@ -86,11 +86,13 @@ _S_MAX = 10.0 * _T + _T**2
 
 
 def _bounds(
-    footprints: list[STFootprint], kept: dict[tuple[str, int], Decision] | None = None
+    footprints: list[STFootprint],
+    kept: dict[tuple[str, int], Decision] | None = None,
+    s_max: np.ndarray | None = _S_MAX,
 ) -> SpeedBounds:
     return speed_bounds(
         footprints, _S_FREE, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(),
-        _S_MAX, _S_MIN, kept=kept,
+        s_max, _S_MIN, kept=kept,
     )  # fmt: skip
 
 
@@ -164,9 +166,7 @@ def test_a_yield_that_no_braking_meets_is_an_overtake_where_acceleration_passes(
     assert sb.hard_lower_m[20] == pytest.approx(18.5 + EGO_LENGTH / 2 + SpeedQPConfig().min_gap_m)
     assert (sb.hard_lower_m <= _S_MAX - 0.1 + 1e-9).all()
     # without the reach known, as before: a yield
-    alone = speed_bounds(
-        [across], _S_FREE, EGO_LENGTH, np.full(81, np.inf), 200.0, SpeedQPConfig(), None, _S_MIN
-    )
+    alone = _bounds([across], s_max=None)
     assert alone.decisions[("across", 0)] is Decision.YIELD
     # a car standing 8 m ahead cannot be passed: a yield, braking as hard as it can
     standing = _footprint("standing", 0.9, range(1, 81), 8.0, 12.6)
@@ -199,6 +199,8 @@ def test_a_footprint_also_holds_the_actor_keeping_its_speed():
     assert np.allclose(kept.s_m, 12.0 * traj.t_s) and np.allclose(kept.v_mps, 12.0)
     assert np.allclose(kept.xy_m[:, 0], 12.0 * traj.t_s - 40.0) and np.allclose(kept.xy_m[:, 1], 0)
     assert kept.early is None and kept.late is None and np.allclose(kept.a_mps2, 0.0)
+    parked = keeping_speed(_parked((1.0, 2.0), 0.3))  # a standing car stays where it is
+    assert np.allclose(parked.xy_m, [1.0, 2.0]) and np.allclose(parked.v_mps, 0.0)
     # The ego's path runs north across x = 0: the braking car never gets there; keeping its
     # speed, it crosses the corridor from about 3 s on (its front at -EGO_HALF at 3.0 s).
     y = np.arange(-30.0, 30.0, 1.0)
