@@ -431,9 +431,10 @@ class Planner:
     ) -> PlanResult:
         cfg = self.config
         stage = _Stage(qp_budget=qp_budget)
-        # The ego is where its route starts (its lane, a little behind): a route that
-        # passes near itself again later must not pull it there.
-        s0, l0 = ref.project_near(ego.xy_m, ref.route_start_s_m)
+        # The ego is where its route starts (its lane, a little behind), on the pass it
+        # drives along: a route that passes near itself again later, or that turns back,
+        # must not pull it there.
+        s0, l0 = ref.project_near(ego.xy_m, ref.route_start_s_m, ego.heading_rad)
         if abs(l0) > MAX_ROUTE_OFFSET_M or not ref.s_m[0] <= s0 <= ref.s_m[-1]:
             raise SceneError(
                 f"scene {scene.scene_id!r}: the SDV is {abs(l0):.1f} m from its route "

@@ -186,13 +186,18 @@ class ReferenceLine:
         lateral = -d[:, 0] * sn + d[:, 1] * c
         return self.s_m[idx] + along, lateral
 
-    def project_near(self, point_m: FloatArray, s_hint_m: float) -> tuple[float, float]:
+    def project_near(
+        self, point_m: FloatArray, s_hint_m: float, heading_rad: float | None = None
+    ) -> tuple[float, float]:
         """Frenet coordinates (s, l) of one world point (2,) on the stretch nearest ``s_hint_m``.
 
         A route may come back near itself (SUMO routes loop around blocks): the stations
         within 3 m of the nearest distance form one run of consecutive stations per pass;
         the nearest station of the pass closest in s to the hint is taken, so that the ego
-        does not jump onto a later pass of its route.
+        does not jump onto a later pass of its route. With the ego's ``heading_rad``, a pass
+        that runs against it (by more than 90 degrees at its nearest station) is skipped
+        while another is near: a route that turns back (a U-turn) passes the ego twice, in
+        opposite directions, and only one of them is the way it drives.
         """
         pt = np.asarray(point_m, dtype=np.float64).reshape(2)
         d_min, _ = self._tree.query(pt)
@@ -200,9 +205,17 @@ class ReferenceLine:
             np.asarray(self._tree.query_ball_point(pt, float(d_min) + 3.0), dtype=np.int64)
         )
         passes = np.split(near, np.flatnonzero(np.diff(near) > 1) + 1)
-        best = min(passes, key=lambda idx: float(np.min(np.abs(self.s_m[idx] - s_hint_m))))
-        k = best[np.argmin(np.linalg.norm(self.xy_m[best] - pt, axis=1))]
-        s, lateral = self._frenet_at(pt[None], np.array([k], dtype=np.int64))
+        nearest = [idx[np.argmin(np.linalg.norm(self.xy_m[idx] - pt, axis=1))] for idx in passes]
+        candidates = list(range(len(passes)))
+        if heading_rad is not None:
+            along = [
+                i
+                for i in candidates
+                if abs(float(wrap_angle(self.heading_rad[nearest[i]] - heading_rad))) <= math.pi / 2
+            ]
+            candidates = along or candidates
+        best = min(candidates, key=lambda i: float(np.min(np.abs(self.s_m[passes[i]] - s_hint_m))))
+        s, lateral = self._frenet_at(pt[None], np.array([nearest[best]], dtype=np.int64))
         return float(s[0]), float(lateral[0])
 
     def to_world(self, s_m: FloatArray, l_m: FloatArray) -> FloatArray:

@@ -9,7 +9,7 @@ import pytest
 import shapely
 
 from lonplan.errors import ConfigError, MapError, SceneError
-from lonplan.geometry import box_corners, boxes_overlap
+from lonplan.geometry import box_corners, boxes_overlap, wrap_angle
 from lonplan.map import LaneMap
 from lonplan.planning import (
     PLAN_DEFAULT,
@@ -674,6 +674,33 @@ def test_a_static_actor_that_the_box_swings_into_on_a_sharp_bend_stops_the_ego()
     # One braking ramp onto the fence (the reference approaches it), not a stop short of
     # it and a start again towards it.
     assert (np.diff(tr.v_mps) <= 0.05).all() and tr.v_mps[-1] < 0.1
+
+
+def test_an_ego_past_a_u_turn_plans_along_the_way_back():
+    # A route that turns back on itself (SUMO builds such junction lanes): out along y = 0,
+    # a U-turn of radius 1.5, back along y = 3. The ego, past the turn and heading back, is
+    # within 3 m of the way out too, whose stations lie nearer the route's start; its plan
+    # must run the way it drives, not flip onto the way out.
+    from tests.synthetic import arc, lane_from_centerline, straight
+
+    turn = arc((30.0, 1.5), 1.5, -np.pi / 2, np.pi / 2, n=12)
+    lane_map = LaneMap(
+        [
+            lane_from_centerline("A", straight(0.0, 30.0, 0.0, n=16), successors=("B",)),
+            lane_from_centerline("B", turn, successors=("C",)),
+            lane_from_centerline("C", straight(30.0, 0.0, 3.0, n=16)),
+        ],
+        map_id="u-turn",
+    )
+    ego = moving("ego", 27.0, 2.9, 5.0, heading=np.pi)
+    sc = scene(lane_map, ego)
+    result = Planner().plan(sc, route_lanes=("A", "B", "C"), cost_map=cost_map(sc, {}, ()))
+    assert_sane(result)
+    tr = result.trajectory
+    np.testing.assert_allclose(tr.xy_m[0], ego.xy_m[-1], atol=0.05)
+    assert np.abs(wrap_angle(tr.heading_rad - np.pi)).max() < 0.3
+    assert (np.diff(tr.xy_m[:, 0]) <= 1e-6).all() and tr.xy_m[-1, 0] < 20.0
+    assert np.abs(tr.xy_m[:, 1] - 3.0).max() < 0.6
 
 
 def test_first_contact_is_the_first_pose_whose_box_overlaps():

@@ -171,6 +171,12 @@ def test_projection_near_the_route_start_on_a_looping_route():
     assert s_any[0] > 60.0  # the nearest station is on the way back
     s, lat = ref.project_near(point, ref.route_start_s_m)
     assert s == pytest.approx(10.0, abs=0.3) and lat == pytest.approx(4.5, abs=0.3)
+    # With the ego's heading: driving out it stays on the way out; driving back (past the
+    # U-turn, its route still listing the lanes it came by) it is on the way back.
+    assert ref.project_near(point, ref.route_start_s_m, 0.0) == pytest.approx((s, lat))
+    s_back, lat_back = ref.project_near(point, ref.route_start_s_m, np.pi)
+    assert s_back == pytest.approx(float(s_any[0]), abs=0.3) and s_back > 90.0
+    assert lat_back == pytest.approx(3.5, abs=0.3)
     # On a route that does not loop, the same as the plain projection.
     for x in (3.0, 20.0, 47.0):
         p = np.array([x, -1.2])
