@@ -205,15 +205,14 @@ class ReferenceLine:
             np.asarray(self._tree.query_ball_point(pt, float(d_min) + 3.0), dtype=np.int64)
         )
         passes = np.split(near, np.flatnonzero(np.diff(near) > 1) + 1)
-        nearest = [idx[np.argmin(np.linalg.norm(self.xy_m[idx] - pt, axis=1))] for idx in passes]
-        candidates = list(range(len(passes)))
+        nearest = np.array(
+            [idx[np.argmin(np.linalg.norm(self.xy_m[idx] - pt, axis=1))] for idx in passes]
+        )
+        candidates = np.arange(len(passes))
         if heading_rad is not None:
-            along = [
-                i
-                for i in candidates
-                if abs(float(wrap_angle(self.heading_rad[nearest[i]] - heading_rad))) <= math.pi / 2
-            ]
-            candidates = along or candidates
+            along = np.abs(wrap_angle(self.heading_rad[nearest] - heading_rad)) <= math.pi / 2
+            if along.any():
+                candidates = candidates[along]
         best = min(candidates, key=lambda i: float(np.min(np.abs(self.s_m[passes[i]] - s_hint_m))))
         s, lateral = self._frenet_at(pt[None], np.array([nearest[best]], dtype=np.int64))
         return float(s[0]), float(lateral[0])
