@@ -76,7 +76,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d
 from scipy.spatial import cKDTree
 
-from lonplan.geometry import FloatArray, box_corners
+from lonplan.geometry import FloatArray, arc_length, box_corners, interpolate
 from lonplan.planning.config import SpeedQPConfig, VehicleLimits
 from lonplan.planning.result import Decision
 from lonplan.timing import PathGeometry, TimedTrajectory
@@ -183,15 +183,12 @@ def conflict_points(
     The world point of the path at the middle of the footprint's first arc-length range:
     a crossing's entry stays in place from cycle to cycle while its timing moves.
     """
-    out: dict[tuple[str, int], tuple[float, float]] = {}
-    for fp in footprints:
-        first = int(np.argmax(fp.present))
-        s = float(np.clip((fp.s_lo_m[first] + fp.s_hi_m[first]) / 2, 0.0, path.length_m))
-        out[(fp.actor_id, fp.index)] = (
-            float(np.interp(s, path.arc_m, path.xy_m[:, 0])),
-            float(np.interp(s, path.arc_m, path.xy_m[:, 1])),
-        )
-    return out
+    s = np.array([(fp.s_lo_m + fp.s_hi_m)[np.argmax(fp.present)] / 2 for fp in footprints])
+    xy = interpolate(path.arc_m, path.xy_m, s)  # clamped to the path
+    return {
+        (fp.actor_id, fp.index): (float(x), float(y))
+        for fp, (x, y) in zip(footprints, xy, strict=True)
+    }
 
 
 def keeping_speed(traj: TimedTrajectory) -> TimedTrajectory:
@@ -205,11 +202,11 @@ def keeping_speed(traj: TimedTrajectory) -> TimedTrajectory:
     far = traj.early if traj.early is not None else traj
     v0 = max(float(traj.v_mps[0]), 0.0)
     s = v0 * (traj.t_s - traj.t_s[0])
-    step = np.linalg.norm(np.diff(far.xy_m, axis=0), axis=1)
-    if step.sum() <= 1e-9:  # a standing actor's profiles do not move: it stays
+    stations = arc_length(far.xy_m)
+    if stations[-1] <= 1e-9:  # a standing actor's profiles do not move: it stays
         xy, heading = np.tile(far.xy_m[0], (len(s), 1)), np.full_like(s, far.heading_rad[0])
     else:
-        geometry = PathGeometry.make(far.xy_m, np.concatenate([[0.0], np.cumsum(step)]))
+        geometry = PathGeometry.make(far.xy_m, stations)
         xy, heading = geometry.point_at(s), geometry.heading_at(s)
     return dataclasses.replace(
         traj,
