@@ -102,8 +102,10 @@ class SimConfig:
         horizon_s: prediction horizon of the cost map.
         radius_m: vehicles within this distance of the SDV are read (and checked).
         scene_radius_m: vehicles within this distance of the SDV are in the planner's
-            scene (predicted); a throughput choice: at 5 Hz a vehicle enters it over a
-            second before it can reach the SDV.
+            scene (predicted). The whole read radius: a planner that sees less than the
+            metrics check meets oncoming cars late. At 60 m an oncoming car at 13 m/s
+            entered the scene under 3 s before it crossed an SDV inside a junction, too
+            late to stop before it; at 80 m it is about 4 s (LON 1.25x slower per step).
         min_route_m: the SDV needs this much route left when chosen.
         sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
             (the planner's ``a_max`` and a comfortable deceleration).
@@ -135,7 +137,7 @@ class SimConfig:
     plan_period_s: float = 0.2
     horizon_s: float = 9.0
     radius_m: float = 80.0
-    scene_radius_m: float = 60.0
+    scene_radius_m: float = 80.0
     min_route_m: float = 200.0
     sdv_accel_mps2: float = 2.0
     sdv_decel_mps2: float = 3.5
