@@ -102,10 +102,11 @@ class SimConfig:
         horizon_s: prediction horizon of the cost map.
         radius_m: vehicles within this distance of the SDV are read (and checked).
         scene_radius_m: vehicles within this distance of the SDV are in the planner's
-            scene (predicted). The whole read radius: a planner that sees less than the
-            metrics check meets oncoming cars late. At 60 m an oncoming car at 13 m/s
-            entered the scene under 3 s before it crossed an SDV inside a junction, too
-            late to stop before it; at 80 m it is about 4 s (LON 1.25x slower per step).
+            scene (predicted): the whole read radius, so that the planner sees every
+            vehicle that the metrics check. At 60 m, a car oncoming at 13 m/s entered the
+            scene under 3 s before it crossed the path of an SDV inside a junction; at
+            80 m it is about 4 s, at 1.25 times LON's cost per step. A vehicle's history
+            starts when it is first read.
         min_route_m: the SDV needs this much route left when chosen.
         sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
             (the planner's ``a_max`` and a comfortable deceleration).

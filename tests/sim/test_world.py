@@ -1,0 +1,50 @@
+"""The history buffer's scenes: which vehicles the planner sees, with which history."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lonplan.scene import ActorKind
+from lonplan.sim.episode import SimConfig
+from lonplan.sim.world import HistoryBuffer, Snapshot
+from tests.synthetic import two_lane_road
+
+
+def _snapshot(time_s: float, xs: list[float], ids: tuple[str, ...]) -> Snapshot:
+    """The SDV (first) and cars along y = 0 at ``xs``; all at 10 m/s along x."""
+    a = len(ids)
+    return Snapshot(
+        time_s=time_s,
+        ids=ids,
+        type_ids=("car",) * a,
+        center_m=np.stack([np.asarray(xs), np.zeros(a)], axis=1),
+        heading_rad=np.zeros(a),
+        speed_mps=np.full(a, 10.0),
+        velocity_mps=np.tile([10.0, 0.0], (a, 1)),
+        length_m=np.full(a, 4.5),
+        width_m=np.full(a, 1.8),
+        lane_ids=("a",) * a,
+        route_index=np.zeros(a, dtype=np.int64),
+    )
+
+
+def test_a_scene_holds_the_vehicles_within_its_radius_now_with_their_history():
+    buffer = HistoryBuffer(history_s=0.2)
+    # Car "far" comes from 95 m to 75 m; car "gone" leaves from 70 m to 90 m.
+    buffer.push(_snapshot(0.0, [0.0, 95.0, 70.0], ("sdv", "far", "gone")))
+    buffer.push(_snapshot(0.1, [0.0, 85.0, 80.5], ("sdv", "far", "gone")))
+    buffer.push(_snapshot(0.2, [0.0, 75.0, 90.0], ("sdv", "far", "gone")))
+    scene = buffer.scene("s", two_lane_road(), {"car": ActorKind.VEHICLE}, radius_m=80.0)
+    assert scene.sdv_id == "sdv"
+    assert set(scene.tracks) == {"sdv", "far"}  # within 80 m of the SDV at the last step
+    np.testing.assert_array_equal(scene.tracks["far"].valid, [True, True, True])
+    np.testing.assert_allclose(scene.tracks["far"].xy_m[:, 0], [95.0, 85.0, 75.0])
+    np.testing.assert_allclose(scene.timestamps_s, [0.0, 0.1, 0.2])
+    everyone = buffer.scene("s", two_lane_road(), {"car": ActorKind.VEHICLE})
+    assert set(everyone.tracks) == {"sdv", "far", "gone"}
+
+
+def test_the_planner_sees_every_vehicle_the_metrics_check():
+    # A planner blind to part of what is checked met fast oncoming cars late (60 m of 80).
+    config = SimConfig()
+    assert config.scene_radius_m >= config.radius_m
