@@ -100,13 +100,14 @@ class SimConfig:
         duration_s: seconds driven by the driver.
         plan_period_s: time between planning cycles (a multiple of 0.1 s).
         horizon_s: prediction horizon of the cost map.
-        radius_m: vehicles within this distance of the SDV are read (and checked).
+        radius_m: vehicles within this distance of the SDV are read (and checked); 50 m
+            beyond the scene's radius, so that a vehicle at 60 km/h enters the scene with
+            the full 3 s of history that the predictors were trained on (cut to one step,
+            a vehicle's LON cell probabilities moved by up to 0.85, by 0.35 at the median).
         scene_radius_m: vehicles within this distance of the SDV are in the planner's
-            scene (predicted): the whole read radius, so that the planner sees every
-            vehicle that the metrics check. At 60 m, a car oncoming at 13 m/s entered the
-            scene under 3 s before it crossed the path of an SDV inside a junction; at
-            80 m it is about 4 s, at 1.25 times LON's cost per step. A vehicle's history
-            starts when it is first read.
+            scene (predicted). At 60 m, a car oncoming at 13 m/s entered the scene under
+            3 s before it crossed the path of an SDV inside a junction; at 80 m it is about
+            4 s, at 1.25 times LON's cost per step.
         min_route_m: the SDV needs this much route left when chosen.
         sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
             (the planner's ``a_max`` and a comfortable deceleration).
@@ -137,7 +138,7 @@ class SimConfig:
     duration_s: float = 20.0
     plan_period_s: float = 0.2
     horizon_s: float = 9.0
-    radius_m: float = 80.0
+    radius_m: float = 130.0
     scene_radius_m: float = 80.0
     min_route_m: float = 200.0
     sdv_accel_mps2: float = 2.0
