@@ -102,12 +102,12 @@ class SimConfig:
         horizon_s: prediction horizon of the cost map.
         radius_m: vehicles within this distance of the SDV are read (and checked); 50 m
             beyond the scene's radius, so that a vehicle at 60 km/h enters the scene with
-            the full 3 s of history that the predictors were trained on (cut to one step,
-            a vehicle's LON cell probabilities moved by up to 0.85, by 0.35 at the median).
+            the full 3 s of history that the predictors were trained on (a track starts
+            when its vehicle is first read; LON's cells move a lot on a one-step history).
         scene_radius_m: vehicles within this distance of the SDV are in the planner's
             scene (predicted). At 60 m, a car oncoming at 13 m/s entered the scene under
             3 s before it crossed the path of an SDV inside a junction; at 80 m it is about
-            4 s, at 1.25 times LON's cost per step.
+            4 s.
         min_route_m: the SDV needs this much route left when chosen.
         sdv_accel_mps2 / sdv_decel_mps2: SUMO's limits for the SDV before the handover
             (the planner's ``a_max`` and a comfortable deceleration).

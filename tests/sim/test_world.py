@@ -45,7 +45,7 @@ def test_a_scene_holds_the_vehicles_within_its_radius_now_with_their_history():
 
 
 def test_a_vehicle_enters_the_scene_with_its_full_history():
-    # Read 50 m before it is predicted: at 60 km/h the history buffer's 3 s (a vehicle cut to
-    # one step of history moved LON's cell probabilities by up to 0.85).
+    # Read 50 m before it is predicted: at 60 km/h the history buffer's 3 s (LON was trained
+    # on full histories).
     config = SimConfig()
     assert config.radius_m - config.scene_radius_m >= config.history_s * 60.0 / 3.6
