@@ -50,6 +50,14 @@ Decision rule (no DP; decided once per footprint, before the QP):
   minimum gap, but that the strongest acceleration passes by it, is an OVERTAKE (unless
   it conflicts, as above). Yielding to it only stopped the ego inside where the actor
   was to come: an ego inside a junction, a car predicted late onto a path across its own.
+- Held back: the decisions are taken against the free profile, then again against it
+  held behind every yield's bound (hard or soft; never nearer than the hardest braking),
+  until no new yield holds it farther back. A yield keeps the ego behind where the free
+  profile would be, so a car crossing behind the free profile's rear is not a follower
+  there: it crosses where the held-back ego waits. Decided against the free profile, one
+  car's less likely path was ignored while a yield to another of its paths held the ego
+  back into the first one's footprint; an overtake that the held-back ego does not clear
+  turns into a yield (or a follower) the same way.
 - YIELD: otherwise. Constraint ``s(t) <= max(0, s_lo(t) - L/2 - min_gap)`` at the
   footprint's times (never behind where the ego is: a stopped ego waits in place); since
   v >= 0 this also keeps the ego behind it before it arrives.
@@ -84,6 +92,9 @@ from lonplan.timing import PathGeometry, TimedTrajectory
 _MIN_WEIGHT = 1e-2  # slack weight floor (times w_slack) where a row binds nothing
 _REACH_MARGIN_M = 0.1
 _RELAX_MARGIN_M = 1.0
+# Passes of the decisions against the profile the yields allow (a fixed point in one or
+# two: each pass can only hold the ego farther back).
+_MAX_HOLD_PASSES = 4
 # The overtake test's margin in minimum gaps, by the actor's remembered decision.
 _OVERTAKE_MARGIN_GAPS: dict[Decision | None, float] = {
     None: 2.0,
@@ -577,7 +588,8 @@ def speed_bounds(
 
     An OVERTAKE (hard or soft) whose bound cannot be met (above a hard upper bound of the
     other decisions at some step, or beyond ``s_max_m``) is turned into a YIELD, and the
-    bounds assembled again.
+    bounds assembled again. Then every footprint is decided again against the free
+    profile held behind the yields' bounds, until they hold it back no farther.
 
     Args:
         footprints: from :func:`st_footprints`.
@@ -596,22 +608,31 @@ def speed_bounds(
     """
     force: set[tuple[str, int]] = set()
     nearest = s_free_m if s_min_m is None else s_min_m
-    while True:
-        out, conflicts = _assemble(
-            footprints,
-            s_free_m,
-            nearest,
-            ego_length_m,
-            fences_upper_m,
-            path_end_m,
-            config,
-            force,
-            s_max_m,
-            kept or {},
-        )
-        if not conflicts:
+    s_ref = s_free_m
+    for _ in range(_MAX_HOLD_PASSES):
+        while True:
+            out, conflicts, yields_upper = _assemble(
+                footprints,
+                s_ref,
+                nearest,
+                ego_length_m,
+                fences_upper_m,
+                path_end_m,
+                config,
+                force,
+                s_max_m,
+                kept or {},
+            )
+            if not conflicts:
+                break
+            force |= conflicts
+        # Where the yields let the ego be: the other footprints are decided again against
+        # it. Against the free profile, a car crossing behind it was a follower (IGNORE)
+        # while a yield to another held the ego back into that car's way.
+        held = np.maximum(nearest, np.minimum(s_ref, yields_upper))
+        if not (held < s_ref - 1e-6).any():
             break
-        force |= conflicts
+        s_ref = held
     return out.soft_within_reach(s_min_m, s_max_m)
 
 
@@ -626,7 +647,12 @@ def _assemble(
     force_yield: set[tuple[str, int]],
     s_max_m: FloatArray | None,
     kept: Mapping[tuple[str, int], Decision],
-) -> tuple[SpeedBounds, set[tuple[str, int]]]:
+) -> tuple[SpeedBounds, set[tuple[str, int]], FloatArray]:
+    """The decisions against ``s_free_m`` and their bounds.
+
+    Returns the bounds, the overtakes whose bound conflicts (to be forced into yields),
+    and (T,) the tightest of every yield's bound, hard or soft, as a monotone hull.
+    """
     n = len(s_free_m)
     half = ego_length_m / 2
     gap = config.min_gap_m
@@ -634,6 +660,7 @@ def _assemble(
     hard_lo = np.full(n, -np.inf)
     soft_up = fences_upper_m.astype(np.float64).copy()
     soft_lo = np.full(n, -np.inf)
+    yields_up = np.full(n, np.inf)
     p_up = np.where(np.isfinite(soft_up), 1.0, _MIN_WEIGHT)
     p_lo = np.full(n, _MIN_WEIGHT)
     decisions: dict[tuple[str, int], Decision] = {}
@@ -659,6 +686,7 @@ def _assemble(
         elif decision is Decision.YIELD:
             bound = np.full(n, np.inf)
             bound[m] = np.maximum(fp.s_lo_m[m] - half - gap, 0.0)
+            yields_up = np.minimum(yields_up, bound)
             if hard:
                 hard_up = np.minimum(hard_up, bound)
             follow = np.full(n, np.inf)
@@ -686,4 +714,4 @@ def _assemble(
         w1_upper=config.w_slack_linear * p_up,
         decisions=decisions,
     )
-    return bounds, conflicts
+    return bounds, conflicts, np.minimum.accumulate(yields_up[::-1])[::-1]

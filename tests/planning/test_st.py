@@ -212,3 +212,36 @@ def test_a_footprint_also_holds_the_actor_keeping_its_speed():
     assert times[first] == pytest.approx((40.0 - 2.0 - EGO_HALF) / 12.0, abs=0.11)
     assert fp.s_lo_m[first] == pytest.approx(30.0 - 0.9, abs=0.05)
     assert fp.s_hi_m[first] == pytest.approx(30.0 + 0.9, abs=0.05)
+
+
+
+def _merging(actor_id: str, p: float, s0: float) -> STFootprint:
+    """A car that joins the ego's path at ``s0`` (its rear) at 3 s and drives on at 12 m/s."""
+    present = _T >= 3.0 - 1e-9
+    lo = np.where(present, s0 + 12.0 * (_T - 3.0), np.nan)
+    return STFootprint(actor_id, 0, p, present, lo, lo + 4.0)
+
+
+def test_the_decisions_hold_where_a_yield_holds_the_ego_back():
+    # A less likely path of one car (p = 0.21) stands across the ego's path at 20-25 m
+    # from 1 s on: the ego yields and waits at 15.7 m. Against the free profile (its rear
+    # at 27.7 m at 3 s), another path (p = 0.28) crossing at 14-18 m from 3 s to 4 s is
+    # overtaken, and one joining the path there at 3 s is a follower: both are where the
+    # held-back ego waits. Decided against the free profile, such a path was ignored while
+    # the yield to another held the ego inside its way (SUMO episode 26): both are yields.
+    config = SpeedQPConfig()
+    standing = _footprint("standing", 0.21, range(10, 81), 20.0, 25.0)
+    crossing = _footprint("crossing", 0.28, range(30, 41), 14.0, 18.0)
+    merging = _merging("merging", 0.28, 14.0)
+    assert _decided(crossing, key="crossing") is Decision.OVERTAKE
+    assert _decided(merging, key="merging") is Decision.IGNORE
+    sb = _bounds([standing, crossing, merging])
+    assert sb.decisions[("standing", 0)] is Decision.YIELD
+    assert sb.decisions[("crossing", 0)] is Decision.YIELD
+    assert sb.decisions[("merging", 0)] is Decision.YIELD
+    assert np.all(np.isneginf(sb.soft_lower_m))
+    behind_them = 14.0 - EGO_LENGTH / 2 - config.min_gap_m
+    assert np.all(sb.soft_upper_m[30:41] <= behind_them + 1e-9)
+    # a car joining behind where the held-back ego waits stays a follower
+    behind = _merging("behind", 0.28, 6.0)
+    assert _bounds([standing, behind]).decisions[("behind", 0)] is Decision.IGNORE
