@@ -214,7 +214,6 @@ def test_a_footprint_also_holds_the_actor_keeping_its_speed():
     assert fp.s_hi_m[first] == pytest.approx(30.0 + 0.9, abs=0.05)
 
 
-
 def _merging(actor_id: str, p: float, s0: float) -> STFootprint:
     """A car that joins the ego's path at ``s0`` (its rear) at 3 s and drives on at 12 m/s."""
     present = _T >= 3.0 - 1e-9
