@@ -638,7 +638,7 @@ def speed_bounds(
 
 def _assemble(
     footprints: list[STFootprint],
-    s_free_m: FloatArray,
+    s_ref_m: FloatArray,
     s_nearest_m: FloatArray,
     ego_length_m: float,
     fences_upper_m: FloatArray,
@@ -648,12 +648,14 @@ def _assemble(
     s_max_m: FloatArray | None,
     kept: Mapping[tuple[str, int], Decision],
 ) -> tuple[SpeedBounds, set[tuple[str, int]], FloatArray]:
-    """The decisions against ``s_free_m`` and their bounds.
+    """The decisions against ``s_ref_m`` and their bounds.
+
+    ``s_ref_m`` (T,) is the free profile, or it held back behind the yields' bounds.
 
     Returns the bounds, the overtakes whose bound conflicts (to be forced into yields),
     and (T,) the tightest of every yield's bound, hard or soft, as a monotone hull.
     """
-    n = len(s_free_m)
+    n = len(s_ref_m)
     half = ego_length_m / 2
     gap = config.min_gap_m
     hard_up = np.minimum(fences_upper_m, path_end_m).astype(np.float64)
@@ -668,7 +670,7 @@ def _assemble(
     for fp in footprints:
         key = (fp.actor_id, fp.index)
         decision, m = _decide(
-            fp, s_free_m, s_nearest_m, half, config, key in force_yield, kept.get(key), s_max_m
+            fp, s_ref_m, s_nearest_m, half, config, key in force_yield, kept.get(key), s_max_m
         )
         decisions[key] = decision
         hard = fp.probability >= config.p_hard
