@@ -32,6 +32,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         warmup_s=args.warmup_s,
         traffic_factor=args.traffic_factor,
+        regulate_junctions=not args.unregulated_junctions,
         duration_s=args.duration_s,
         drivers=args.drivers,
         plan_preset=args.plan_preset,
@@ -63,7 +64,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from lonplan.errors import ConfigError
-    from lonplan.sim.episode import SimConfig
+    from lonplan.sim.episode import SETTINGS_BEFORE, SimConfig
     from lonplan.sim.metrics import compare, compare_table
     from lonplan.sim.runner import RUN_FILE, load_episodes
 
@@ -75,7 +76,7 @@ def _compare(args: argparse.Namespace) -> int:
         run_file = path / RUN_FILE
         if not run_file.is_file():
             raise ConfigError(f"{path}: not a closed-loop run folder (no {RUN_FILE})")
-        settings = dict(json.loads(run_file.read_text())["settings"])
+        settings = {**SETTINGS_BEFORE, **json.loads(run_file.read_text())["settings"]}
         traffic = {k: settings.get(k) for k in traffic_keys}
         if first is None:
             first = (path, traffic)
@@ -154,6 +155,12 @@ def register(sub: Any) -> None:
     sim.add_argument("--warmup-s", type=float, default=120.0, help="SUMO-only seconds first")
     sim.add_argument(
         "--traffic-factor", type=float, default=1.0, help="x the data's insertion density"
+    )
+    sim.add_argument(
+        "--unregulated-junctions",
+        action="store_true",
+        help="keep the junctions netgenerate leaves unregulated (a spider's centre) so, "
+        "as the training data and the runs up to sim75 have them",
     )
     sim.add_argument("--drivers", choices=["assertive", "datagen"], default="assertive")
     sim.add_argument("--plan-preset", default="default", help="planner preset")

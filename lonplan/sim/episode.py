@@ -79,6 +79,9 @@ from lonplan.sim.safety import (
 from lonplan.sim.sumo import PROFILES, build_inputs, cached_inputs, sumo_api, sumo_command
 from lonplan.sim.world import HistoryBuffer, Snapshot, SumoWorld, collision_log_count
 
+SETTINGS_BEFORE = {"regulate_junctions": False}
+"""Settings that runs written before they existed had (read into their ``run.json``)."""
+
 _SDV_RETRY_STEPS = 10
 _SDV_RETRIES = 30
 ARRIVAL_M = 1.0
@@ -96,6 +99,11 @@ class SimConfig:
         seed: run seed; episode ``i`` uses ``scene_seed(seed, i)``.
         warmup_s: SUMO-only seconds before the SDV is chosen.
         traffic_factor: multiplies the data generator's drawn insertion density.
+        regulate_junctions: the junctions netgenerate leaves unregulated (a spider's centre)
+            get the episode's drawn control, as its other junctions have
+            (:func:`lonplan.sim.sumo.regulate_junctions`); False: netgenerate's network as
+            the training data has it, where SUMO's drivers cross the centre yielding to no
+            one (every run up to sim75).
         history_s: seconds of history buffered before the driver takes over.
         duration_s: seconds driven by the driver.
         plan_period_s: time between planning cycles (a multiple of 0.1 s).
@@ -134,6 +142,7 @@ class SimConfig:
     seed: int = 0
     warmup_s: float = 120.0
     traffic_factor: float = 1.0
+    regulate_junctions: bool = True
     history_s: float = 3.0
     duration_s: float = 20.0
     plan_period_s: float = 0.2
@@ -213,6 +222,7 @@ class SimConfig:
             "seed": self.seed,
             "warmup_s": self.warmup_s,
             "traffic_factor": self.traffic_factor,
+            "regulate_junctions": self.regulate_junctions,
             "history_s": self.history_s,
             "duration_s": self.duration_s,
             "drivers": self.drivers,
@@ -401,11 +411,30 @@ def _run(
     end_s = settle_s + config.history_s + config.handover_wait_s + config.duration_s + 1.0
     profile = PROFILES[config.drivers]
     if inputs_cache is None:
-        inputs = build_inputs(config.seed, index, kind, end_s, profile, work, config.traffic_factor)
+        inputs = build_inputs(
+            config.seed,
+            index,
+            kind,
+            end_s,
+            profile,
+            work,
+            config.traffic_factor,
+            config.regulate_junctions,
+        )
     else:
         key = f"{episode_id}-{config.drivers}-x{config.traffic_factor:g}-{end_s:g}s"
+        if config.regulate_junctions:
+            key += "-regulated"
         inputs = cached_inputs(
-            Path(inputs_cache), key, config.seed, index, kind, end_s, profile, config.traffic_factor
+            Path(inputs_cache),
+            key,
+            config.seed,
+            index,
+            kind,
+            end_s,
+            profile,
+            config.traffic_factor,
+            config.regulate_junctions,
         )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MapWarning)

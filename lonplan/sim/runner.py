@@ -41,7 +41,7 @@ from tqdm import tqdm
 from lonplan.datagen.sumo_tools import sumo_version
 from lonplan.errors import ConfigError
 from lonplan.io.atomic import write_text_atomic
-from lonplan.sim.episode import SimConfig, run_episode
+from lonplan.sim.episode import SETTINGS_BEFORE, SimConfig, run_episode
 from lonplan.sim.metrics import (
     METRICS_FORMAT_VERSION,
     aggregate,
@@ -289,7 +289,7 @@ def _check_run(out: Path, config: SimConfig) -> None:
     settings = config.to_json()
     if path.is_file():
         try:
-            old = json.loads(path.read_text()).get("settings", {})
+            old = {**SETTINGS_BEFORE, **json.loads(path.read_text()).get("settings", {})}
         except (OSError, json.JSONDecodeError, AttributeError):
             old = None
         if old is not None and old != settings:

@@ -8,8 +8,11 @@ why episodes run one at a time per worker process.
 Episode inputs reuse :mod:`lonplan.datagen`: per episode ``i`` of a run with ``seed``, the
 seed ``scene_seed(seed, i)`` draws the network (``netgenerate``), the vehicle types and the
 traffic (``randomTrips.py``), exactly as the data generator does, so that every predictor
-of a comparison meets the same network and traffic. Only the drivers differ from the
-training data: :data:`ASSERTIVE` overrides the vehicle types' driver attributes.
+of a comparison meets the same network and traffic. Two things differ from the training
+data: :data:`ASSERTIVE` overrides the vehicle types' driver attributes, and the junctions
+that netgenerate leaves ``unregulated`` whatever control it is asked for (a spider's centre)
+get the episode's drawn control (:func:`regulate_junctions`), since SUMO's drivers yield to
+no one at an unregulated junction.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import os
 import shutil
 import sys
 import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -166,11 +170,14 @@ def build_inputs(
     profile: DriverProfile,
     work: Path,
     traffic_factor: float = 1.0,
+    regulate: bool = True,
 ) -> EpisodeInputs:
     """Build episode ``index``'s network, vehicle types and routes into ``work``.
 
     ``traffic_factor`` multiplies the drawn insertion density (vehicles per hour and km of
-    lane); the draws themselves are the data generator's.
+    lane); the draws themselves are the data generator's. ``regulate``: the junctions that
+    netgenerate left unregulated get the drawn control (:func:`regulate_junctions`); False
+    keeps netgenerate's network as the training data has it.
 
     Raises:
         SimulationError: a SUMO tool failed or wrote no routes.
@@ -191,6 +198,8 @@ def build_inputs(
         f"{what}: netgenerate",
         work,
     )
+    if regulate:
+        regulate_junctions(net, net_spec.junction_type, work, what)
     types_file = work / "vtypes.add.xml"
     write_vehicle_types(types, types_file)
     run_sumo_command(
@@ -205,6 +214,57 @@ def build_inputs(
     if not routes.is_file():
         raise SimulationError(f"{what}: randomTrips.py wrote no routes")
     return EpisodeInputs(episode_seed, net_spec, traffic, tuple(types), net, routes)
+
+
+def unregulated_junctions(net: Path) -> list[str]:
+    """Ids of the ``unregulated`` junctions of a SUMO network (internal ones excluded)."""
+    ids = []
+    for _, element in ET.iterparse(net, events=("end",)):
+        if element.tag == "junction" and element.get("type") == "unregulated":
+            ids.append(str(element.get("id")))
+        if element.tag in ("edge", "junction", "connection"):
+            element.clear()
+    return ids
+
+
+def regulate_junctions(net: Path, junction_type: str, work: Path, what: str) -> list[str]:
+    """Give ``net``'s unregulated junctions ``junction_type`` control, in place (netconvert).
+
+    netgenerate builds a spider's centre unregulated whatever ``--default.junctions.type``
+    says; there SUMO's drivers cross without yielding to anyone. netconvert rebuilds the
+    network from ``net`` with those nodes patched (their connections, internal lanes and,
+    for ``traffic_light``, a program recomputed; the other junctions as they were).
+
+    Returns:
+        The ids of the junctions changed (none: ``net`` is left untouched).
+
+    Raises:
+        SimulationError: netconvert failed.
+    """
+    ids = unregulated_junctions(net)
+    if not ids:
+        return ids
+    nodes = ET.Element("nodes")
+    for junction_id in ids:
+        ET.SubElement(nodes, "node", id=junction_id, type=junction_type)
+    patch = work / "regulate.nod.xml"
+    ET.ElementTree(nodes).write(patch, encoding="utf-8", xml_declaration=True)
+    rebuilt = work / "sumo.regulated.net.xml"
+    run_sumo_command(
+        [
+            sumo_binary("netconvert"),
+            "-s", net,
+            "-n", patch,
+            "--no-internal-links", "false",
+            "--no-turnarounds", "true",
+            "--tls.guess", "false",
+            "-o", rebuilt,
+        ],
+        f"{what}: netconvert (regulating {', '.join(ids)})",
+        work,
+    )  # fmt: skip
+    os.replace(rebuilt, net)
+    return ids
 
 
 def sumo_command(inputs: EpisodeInputs, end_s: float, collision_log: Path) -> list[str]:
@@ -239,20 +299,21 @@ def cached_inputs(
     end_s: float,
     profile: DriverProfile,
     traffic_factor: float = 1.0,
+    regulate: bool = True,
 ) -> EpisodeInputs:
     """:func:`build_inputs` through a folder shared by the runs of a comparison.
 
     ``cache/key`` holds the network and routes once built (in a temporary folder, then
     moved into place); later calls with the same key reuse them (the draws are
     deterministic, so only the SUMO tools' runs are saved). ``key`` must name everything
-    that changes them (episode, drivers, traffic factor, end time).
+    that changes them (episode, drivers, traffic factor, end time, ``regulate``).
     """
     folder = cache / key
     if not (folder / "sumo.net.xml").is_file() or not (folder / "routes.rou.xml").is_file():
         cache.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=cache))
         try:
-            build_inputs(seed, index, network, end_s, profile, tmp, traffic_factor)
+            build_inputs(seed, index, network, end_s, profile, tmp, traffic_factor, regulate)
             try:
                 os.replace(tmp, folder)
             except OSError:

@@ -58,6 +58,40 @@ def test_cached_inputs_are_reused(inputs_cache, sumo_trace, monkeypatch):
     assert inputs.net_path == folder / "sumo.net.xml" and inputs.routes_path.is_file()
 
 
+def test_the_spiders_unregulated_centre_gets_the_drawn_control(tmp_path):
+    # netgenerate builds a spider's centre A1 unregulated whatever control it is asked for;
+    # the closed loop gives it the episode's drawn one and keeps the rest of the network.
+    import warnings
+
+    from lonplan.datagen.networks import NetworkKind
+    from lonplan.errors import MapWarning
+    from lonplan.io.sumo_net import read_sumo_net
+    from lonplan.sim import sumo
+
+    def junctions(net):
+        import xml.etree.ElementTree as ET
+
+        root = ET.parse(net).getroot()
+        types = {j.get("id"): j.get("type") for j in root.iter("junction")}
+        return types, len(root.findall("connection"))
+
+    kept = sumo.build_inputs(
+        7, 74, NetworkKind.SPIDER, 30.0, sumo.ASSERTIVE, tmp_path / "a", 1.0, False
+    )
+    fixed = sumo.build_inputs(7, 74, NetworkKind.SPIDER, 30.0, sumo.ASSERTIVE, tmp_path / "b")
+    assert fixed.network == kept.network and fixed.network.junction_type == "right_before_left"
+    (kept_types, kept_connections), (types, connections) = map(
+        junctions, (kept.net_path, fixed.net_path)
+    )
+    assert sumo.unregulated_junctions(kept.net_path) == ["A1"]
+    assert sumo.unregulated_junctions(fixed.net_path) == []
+    assert types == {**kept_types, "A1": "right_before_left"} and connections == kept_connections
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)
+        lanes = [read_sumo_net(i.net_path).lane_ids for i in (kept, fixed)]
+    assert lanes[0] == lanes[1]
+
+
 def test_controlled_episode_moves_the_sdv_where_asked(constant_speed_trace, sumo_trace):
     trace = constant_speed_trace
     assert trace.sdv_id == sumo_trace.sdv_id  # same seed, same traffic, same SDV

@@ -46,6 +46,19 @@ def test_other_settings_are_refused(run_dir):
         simulate(run_dir, short_config(predictor="oracle", seed=4), 1, progress=False)
 
 
+def test_a_run_from_before_regulate_junctions_resumes_unregulated_only(run_dir, tmp_path):
+    # Runs written before the setting existed had the unregulated centre.
+    old = tmp_path / "old"
+    old.mkdir()
+    record = json.loads((run_dir / runner.RUN_FILE).read_text())
+    del record["settings"]["regulate_junctions"]
+    (old / runner.RUN_FILE).write_text(json.dumps(record))
+    unregulated = short_config(predictor="oracle", regulate_junctions=False)
+    runner._check_run(old, unregulated)
+    with pytest.raises(ConfigError, match="regulate_junctions: False there, True now"):
+        runner._check_run(old, short_config(predictor="oracle"))
+
+
 def test_a_failed_episode_is_recorded_and_retried(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise RuntimeError("sumo exploded")
