@@ -18,8 +18,9 @@ A cycle (:meth:`Planner.plan`):
 3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``) are
    projected on the path as ST footprints, decided (yield / overtake against the ego's
    free profile, which stops at the fences; see :mod:`lonplan.planning.st`) and turned
-   into hard and soft s-bounds; stop fences from blocking static actors and before the
-   first knot where the ego's box on the path touches one
+   into hard and soft s-bounds; stop fences from blocking static actors, at the stop
+   lines of red or yellow signals that the ego can still stop for (``stop_lanes``), and
+   before the first knot where the ego's box on the path touches one
    (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not hold the
    box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
    lane limit, sqrt(a_lat_comfort / |kappa|), yaw_rate_comfort / |kappa|,
@@ -80,7 +81,7 @@ import numpy as np
 from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
-from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, VehicleLimits
+from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, SpeedQPConfig, VehicleLimits
 from lonplan.planning.fallback import comfortable_stop, shifted_profile
 from lonplan.planning.obstacles import LateralBounds, StaticActor, first_contact, lateral_bounds
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
@@ -259,6 +260,7 @@ class Planner:
         route_lanes: Sequence[str] | None = None,
         cost_map: CostMap | None = None,
         stop_at_route_end: bool | None = None,
+        stop_lanes: Sequence[str] = (),
     ) -> PlanResult:
         """One planning cycle (see the module docstring).
 
@@ -272,6 +274,10 @@ class Planner:
             cost_map: the cost map; None: ``costmap(scene, t_index, predictor=predictor)``.
             stop_at_route_end: a stop fence where ``route_lanes`` end; None: the config's
                 ``stop_at_route_end``.
+            stop_lanes: route lanes whose end the ego must not pass, the stop lines of
+                red or yellow signals (lanes off the route are ignored); each is a stop
+                fence unless the ego can no longer stop before it at
+                ``config.speed.signal_decel_mps2``.
 
         Raises:
             SceneError: no SDV, the SDV unobserved at ``t_index``, or too far from its route.
@@ -279,7 +285,7 @@ class Planner:
         """
         return self._plan(
             scene, t_index, predictor, route_lanes, cost_map, stop_at_route_end,
-            self._cycle_budget(),
+            self._cycle_budget(), stop_lanes,
         )  # fmt: skip
 
     def _cycle_budget(self) -> int:
@@ -297,6 +303,7 @@ class Planner:
         cost_map: CostMap | None,
         stop_at_route_end: bool | None,
         qp_budget: int,
+        stop_lanes: Sequence[str] = (),
     ) -> PlanResult:
         """:meth:`plan` with the ADMM iterations that this plan's QPs may use together."""
         start = time.perf_counter()
@@ -328,7 +335,9 @@ class Planner:
             cost_map = costmap(scene, t, predictor=predictor)
             costmap_s = time.perf_counter() - before
         stop_at_end = cfg.stop_at_route_end if stop_at_route_end is None else stop_at_route_end
-        result = self._cycle(scene, t, ego, ref, cost_map, stop_at_end, qp_budget)
+        result = self._cycle(
+            scene, t, ego, ref, cost_map, stop_at_end, qp_budget, frozenset(stop_lanes)
+        )
         result = _with_total(result, time.perf_counter() - start - costmap_s)
         self.previous = result
         return result
@@ -340,6 +349,7 @@ class Planner:
         change_lanes: Sequence[str],
         keep_lanes: Sequence[str],
         cost_map: CostMap,
+        stop_lanes: Sequence[str] = (),
     ) -> tuple[PlanResult, bool]:
         """A cycle where the route needs a lane change now: change lanes, or wait for a gap.
 
@@ -366,6 +376,7 @@ class Planner:
         plan as the first, and gets what the first left of the cycle's iteration budget
         (``config.qp_iterations_per_cycle``), but at least a third of it; the returned
         solve times and iterations are both plans' sums (what the cycle cost).
+        ``stop_lanes`` (as in :meth:`plan`) hold for both plans.
 
         Returns:
             The plan, and whether it changes lanes.
@@ -377,7 +388,9 @@ class Planner:
         cfg = self.config
         deferring = self.previous is not None and self.previous is self._lane_kept
         before = (self.previous, self._path_warm)
-        change = self.plan(scene, t_index, route_lanes=change_lanes, cost_map=cost_map)
+        change = self.plan(
+            scene, t_index, route_lanes=change_lanes, cost_map=cost_map, stop_lanes=stop_lanes
+        )
         change_ok = _acceptable(change)
         covers = float(change.trajectory.s_m[-1])
         if change_ok and covers >= cfg.lane_change_wait_m and not deferring:
@@ -389,7 +402,7 @@ class Planner:
             total - self._budget_used(*change.iterations), int(total * _SECOND_PLAN_MIN_SHARE)
         )
         try:
-            keep = self._plan(scene, t_index, None, keep_lanes, cost_map, True, left)
+            keep = self._plan(scene, t_index, None, keep_lanes, cost_map, True, left, stop_lanes)
         except (SceneError, MapError):  # the own lane cannot be planned on: change lanes
             self.previous, self._path_warm = after_change
             return change, True
@@ -428,6 +441,7 @@ class Planner:
         cost_map: CostMap,
         stop_at_end: bool,
         qp_budget: int,
+        stop_lanes: frozenset[str] = frozenset(),
     ) -> PlanResult:
         cfg = self.config
         stage = _Stage(qp_budget=qp_budget)
@@ -456,7 +470,8 @@ class Planner:
         decisions: dict[str, Decision] = dict(bounds.decisions)
         times: FloatArray = np.arange(cfg.speed.num_steps, dtype=np.float64) * cfg.speed.dt_s
         ego_path = EgoPath(path.arc_m, path.xy_m, path.heading_rad)
-        # Stop fences (blocking static actors, the lateral fallback's violation, the route end).
+        # Stop fences (blocking static actors, the lateral fallback's violation, the route
+        # end, signals the ego can still stop for).
         fence_arcs = [
             float(np.interp(s, knots, path.arc_m)) for s in bounds.fences_s_ref_m.values()
         ]
@@ -464,6 +479,8 @@ class Planner:
             fence_arcs.append(float(np.interp(lateral_stop_s, knots, path.arc_m)))
         if stop_at_end and ref.route_end_s_m < knots[-1]:
             fence_arcs.append(float(np.interp(ref.route_end_s_m, knots, path.arc_m)))
+        for line_s in _signal_lines(ref, stop_lanes, ego, s0, cfg.speed):
+            fence_arcs.append(float(np.interp(line_s, knots, path.arc_m)))
         # The Frenet bounds are exact on a straight reference only: where the path bends
         # sharply, its boxes may still touch a static actor. A fence stops before that.
         contact = first_contact(
@@ -1288,6 +1305,27 @@ def _remembered(
     return (*kept, *new)
 
 
+def _signal_lines(
+    ref: ReferenceLine, stop_lanes: frozenset[str], ego: EgoState, s_ego: float, cfg: SpeedQPConfig
+) -> list[float]:
+    """Reference s of the stop lines (ends of ``stop_lanes``) that the ego stops before.
+
+    ``s_ego``: the ego's center on ``ref``. A line that the ego's front has passed, or
+    that it can no longer stop ``stop_gap_m`` before at ``signal_decel_mps2``, is driven
+    through: too late to stop.
+    """
+    front = s_ego + ego.length_m / 2
+    v = max(ego.v_mps, 0.0)
+    lines = []
+    for lane_id, end_s in zip(ref.lane_ids, ref.lane_end_s_m, strict=True):
+        if lane_id not in stop_lanes or end_s < front:
+            continue
+        room = max(float(end_s) - front - cfg.stop_gap_m, 0.1)
+        if v * v <= 2.0 * cfg.signal_decel_mps2 * room:
+            lines.append(float(end_s))
+    return lines
+
+
 def plan(
     scene: Scene,
     t_index: int | None = None,
@@ -1296,6 +1334,7 @@ def plan(
     route_lanes: Sequence[str] | None = None,
     cost_map: CostMap | None = None,
     planner: Planner | None = None,
+    stop_lanes: Sequence[str] = (),
 ) -> PlanResult:
     """Plan the SDV's next 8 s (see the module docstring for the cycle).
 
@@ -1308,6 +1347,8 @@ def plan(
         cost_map: the cost map; None: built with :func:`lonplan.costmap.costmap`.
         planner: a :class:`Planner` to use (its workspaces and previous plan); None: the
             process-wide planner of ``config``.
+        stop_lanes: route lanes whose end is a red or yellow signal's stop line (see
+            :meth:`Planner.plan`).
 
     Returns:
         The :class:`PlanResult`.
@@ -1319,4 +1360,4 @@ def plan(
             planner = _PLANNERS[config] = Planner(config)
     elif config is not None and config != planner.config:
         raise ConfigError("plan(): config differs from planner.config; pass one of them")
-    return planner.plan(scene, t_index, predictor, route_lanes, cost_map)
+    return planner.plan(scene, t_index, predictor, route_lanes, cost_map, stop_lanes=stop_lanes)

@@ -77,6 +77,8 @@ class ReferenceLine:
         left_m / right_m: (M,) lateral corridor edges (left_m > 0 > right_m normally).
         speed_limit_mps: (M,) the route lane's speed limit (NaN where the map has none).
         route_start_s_m / route_end_s_m: where the route's lanes begin and end on s.
+        lane_end_s_m: (L,) where each of the route's lanes ends on s (the last one at
+            ``route_end_s_m``); a signal's stop line lies at its lane's end.
     """
 
     lane_ids: tuple[str, ...]
@@ -89,6 +91,7 @@ class ReferenceLine:
     speed_limit_mps: FloatArray = field(repr=False)
     route_start_s_m: float
     route_end_s_m: float
+    lane_end_s_m: FloatArray = field(repr=False)
     _tree: cKDTree = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -98,6 +101,8 @@ class ReferenceLine:
             want = (m, 2) if name == "xy_m" else (m,)
             if arr.shape != want:
                 raise ValueError(f"ReferenceLine.{name} must have shape {want}, got {arr.shape}")
+        if np.shape(self.lane_end_s_m) != (len(self.lane_ids),):
+            raise ValueError("ReferenceLine.lane_end_s_m must have one end per lane")
         object.__setattr__(self, "_tree", cKDTree(self.xy_m))
 
     @classmethod
@@ -145,6 +150,7 @@ class ReferenceLine:
             speed_limit_mps=limits[which],
             route_start_s_m=0.0,
             route_end_s_m=route_len,
+            lane_end_s_m=starts[1:],
         )
         left, right = _corridor(partial, lane_map, lanes, which)
         return cls(
@@ -158,6 +164,7 @@ class ReferenceLine:
             speed_limit_mps=partial.speed_limit_mps,
             route_start_s_m=0.0,
             route_end_s_m=route_len,
+            lane_end_s_m=partial.lane_end_s_m,
         )
 
     @property

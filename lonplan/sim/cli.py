@@ -112,6 +112,7 @@ def _aggregate_table(predictor: str, agg: dict[str, Any]) -> str:
         "progress_m_mean",
         "comfort_step_share",
         "drivable_violation_step_share",
+        "red_lights",
         "fallback_rate",
         "trajectory_share",
         "solve_time_s_p50",

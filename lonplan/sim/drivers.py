@@ -9,7 +9,9 @@ cycle together with a :class:`CycleRecord`. Drivers:
 - :class:`ConstantSpeedDriver`: follows the route lanes' centerline at a constant speed;
   a check of the control path that needs no planner.
 - :class:`PlannerDriver`: :func:`lonplan.planning.plan` with a predictor (``lon``, ``mtp``,
-  ``ukf``, ``cv``, or ``oracle``: :class:`~lonplan.sim.oracle.OraclePredictor`).
+  ``ukf``, ``cv``, or ``oracle``: :class:`~lonplan.sim.oracle.OraclePredictor`), and the
+  route's red and yellow signals as stop lines
+  (:meth:`~lonplan.sim.world.SumoWorld.signal_stops`).
 
 When the planner raises a :class:`~lonplan.errors.SceneError` or
 :class:`~lonplan.errors.MapError` (this scene, this route) or returns a trajectory that
@@ -330,14 +332,17 @@ class PlannerDriver(Driver):
                 trajectories.update({a: (traj,) for a, traj in timed.items()})
                 cost_map = dataclasses.replace(cost_map, trajectories=trajectories)
             changes = False
+            # The SDV stops at red and yellow signals on either chain while it still can.
+            stops = world.signal_stops(route.lane_ids)
             if keep_route is None:
                 result = plan(
                     scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map,
-                    planner=self.planner,
+                    planner=self.planner, stop_lanes=stops,
                 )  # fmt: skip
             else:
+                stops += world.signal_stops(keep_route.lane_ids)
                 result, changes = self.planner.plan_lane_change(
-                    scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map
+                    scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map, stops
                 )
         except (SceneError, MapError) as exc:  # this scene or route: recorded, the SDV brakes
             elapsed = time.perf_counter() - started

@@ -79,6 +79,9 @@ from lonplan.sim.safety import (
 from lonplan.sim.sumo import PROFILES, build_inputs, cached_inputs, sumo_api, sumo_command
 from lonplan.sim.world import HistoryBuffer, Snapshot, SumoWorld, collision_log_count
 
+RED_STATES = frozenset("ru")
+"""SUMO link states that forbid entering the junction (red, red-yellow)."""
+
 SETTINGS_BEFORE = {"regulate_junctions": False}
 """Settings that runs written before they existed had (read into their ``run.json``)."""
 
@@ -312,6 +315,9 @@ class EpisodeTrace:
         collisions: the collision events.
         near_miss_events: (actor id, time) of each first near-miss step with an actor.
         near_miss_lanes_events: the same by ``min_ttc_lanes_s``'s TTC.
+        red_light_events: (lane id, time) of each time the SDV entered a junction from a
+            lane whose link into its route's next lane was red (:data:`RED_STATES`) the
+            step before.
         cycles: one record per planning cycle.
         snapshots: the per-step snapshots (for figures).
         motions: (T,) the motion followed at each step (None under SUMO's control).
@@ -342,6 +348,7 @@ class EpisodeTrace:
     collisions: tuple[CollisionEvent, ...]
     near_miss_events: tuple[tuple[str, float], ...]
     near_miss_lanes_events: tuple[tuple[str, float], ...]
+    red_light_events: tuple[tuple[str, float], ...]
     cycles: tuple[CycleRecord, ...] = field(repr=False)
     snapshots: tuple[Snapshot, ...] = field(repr=False)
     motions: tuple[PlannedMotion | None, ...] = field(repr=False)
@@ -519,6 +526,14 @@ def _safe_to_hand_over(world: SumoWorld, snap: Snapshot, config: SimConfig) -> b
     )
 
 
+def _route_link_state(world: SumoWorld, route: LaneChain | None, lane: str) -> str | None:
+    """The state of the link from ``lane`` into the route's next lane (None: no link)."""
+    if route is None or lane not in route.lane_ids:
+        return None
+    i = route.lane_ids.index(lane)
+    return world.link_state(lane, route.lane_ids[i + 1]) if i + 1 < len(route.lane_ids) else None
+
+
 def _step_ttcs(
     world: SumoWorld, snap: Snapshot, route: LaneChain | None, config: SimConfig
 ) -> tuple[FloatArray, FloatArray]:
@@ -637,6 +652,9 @@ def _drive(
     motion_t0 = t0
     route: LaneChain | None = None
     ended = "duration"
+    red_lights: list[tuple[str, float]] = []
+    # The SDV's normal lane and the state of its route's link out of it, a step ago.
+    signal: tuple[str, str | None] | None = None
     for k in range(config.num_steps + 1):
         if k > 0:
             if not world.sdv_present():
@@ -665,6 +683,13 @@ def _drive(
             motion, motion_t0 = planned, snap.time_s
             cycles.append(record)
         # --- checks of this step -----------------------------------------------------
+        lane = snap.lane_ids[0]
+        if lane.startswith(":"):  # inside a junction: entered it at red?
+            if signal is not None and signal[1] in RED_STATES:
+                red_lights.append((signal[0], now))
+            signal = None
+        else:
+            signal = (lane, _route_link_state(world, route, lane))
         others = slice(1, None)
         oc, oh = snap.center_m[others], snap.heading_rad[others]
         ol, ow = snap.length_m[others], snap.width_m[others]
@@ -731,6 +756,7 @@ def _drive(
         collisions=tuple(collisions),
         near_miss_events=tuple(near_cv.events),
         near_miss_lanes_events=tuple(near_lanes.events),
+        red_light_events=tuple(red_lights),
         cycles=tuple(cycles),
         snapshots=tuple(snaps),
         motions=tuple(motions),

@@ -16,6 +16,8 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
   (:mod:`lonplan.sim.comfort`), ``comfortable``: all of them; ``comfort_within``: share per
   channel;
 - ``drivable_violation_steps``: steps with an SDV corner off the drivable area;
+- ``red_lights``: times the SDV entered a junction at a red signal;
+  ``red_light_events``: each one's time and lane;
 - planning: ``plan_cycles``, ``fallback_cycles``, ``cycles_with_trajectory``,
   ``solve_time_s`` (each cycle's QP time, wall clock; p50 / p99 over the run),
   ``solve_cpu_s`` (the same solves' CPU time: their cost, which SUMO and parallel episodes
@@ -50,11 +52,12 @@ from lonplan.datagen.traffic import STEP_S
 from lonplan.sim.comfort import CHANNELS, comfort_signals
 from lonplan.sim.episode import EpisodeTrace, SimConfig
 
-METRICS_FORMAT_VERSION = 4
+METRICS_FORMAT_VERSION = 5
 """2: the lane-following TTC's near misses (``near_misses_lanes`` ...) added; 3: along
 lanes, the TTC starts each box at its own heading and moves a box far beside its lanes
 straight (:mod:`lonplan.sim.safety`); every episode result carries ``format_version``;
-4: the handover also waits for both TTCs to clear (``handover_wait_s``, ``handover_safe``)."""
+4: the handover also waits for both TTCs to clear (``handover_wait_s``, ``handover_safe``);
+5: red lights run (``red_lights``, ``red_light_events``)."""
 
 EPISODE_KEYS: tuple[str, ...] = (
     "episode_id",
@@ -78,6 +81,8 @@ EPISODE_KEYS: tuple[str, ...] = (
     "comfortable",
     "comfort_within",
     "drivable_violation_steps",
+    "red_lights",
+    "red_light_events",
     "plan_cycles",
     "fallback_cycles",
     "cycles_with_trajectory",
@@ -126,6 +131,8 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "comfort_step_share",
     "comfortable_episode_share",
     "drivable_violation_step_share",
+    "red_lights",
+    "red_lights_per_km",
     "plan_cycles",
     "fallback_rate",
     "trajectory_share",
@@ -184,6 +191,10 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "comfortable": bool(signals.comfortable.all()),
         "comfort_within": {ch: round(float(signals.within[ch].mean()), 6) for ch in CHANNELS},
         "drivable_violation_steps": int((~trace.on_drivable).sum()),
+        "red_lights": len(trace.red_light_events),
+        "red_light_events": [
+            {"time_s": round(t, 3), "lane_id": lane} for lane, t in trace.red_light_events
+        ],
         "plan_cycles": len(cycles),
         "fallback_cycles": sum(c.fallback for c in cycles),
         "cycles_with_trajectory": sum(c.has_trajectory for c in cycles),
@@ -264,6 +275,8 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "drivable_violation_step_share": _r(total("drivable_violation_steps") / steps, 6)
         if steps
         else None,
+        "red_lights": total("red_lights"),
+        "red_lights_per_km": per_km("red_lights"),
         "plan_cycles": cycles,
         "fallback_rate": _r(total("fallback_cycles") / cycles, 6) if cycles else None,
         "trajectory_share": _r(total("cycles_with_trajectory") / cycles, 6) if cycles else None,
@@ -315,6 +328,7 @@ COMPARE_METRICS: tuple[CompareMetric, ...] = (
     CompareMetric("progress (m)", "progress_m", None, "higher"),
     CompareMetric("comfort steps", "comfort_step_share", None, "higher"),
     CompareMetric("off-road steps", "drivable_violation_steps", "steps", "lower"),
+    CompareMetric("red lights/km", "red_lights", "distance_km", "lower"),
     CompareMetric("fallback rate", "fallback_cycles", "plan_cycles", "lower"),
 )
 """Columns of :func:`compare`'s table."""

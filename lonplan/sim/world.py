@@ -24,6 +24,7 @@ Shapes: A vehicles in a snapshot (the SDV first), T buffered steps.
 from __future__ import annotations
 
 import collections
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,6 +122,10 @@ _KIND_BY_VCLASS = {
     "motorcycle": ActorKind.MOTORCYCLIST,
     "bicycle": ActorKind.CYCLIST,
 }
+
+
+STOP_STATES = frozenset("ruyY")
+"""SUMO link states at which a driver stops at the line if it still can (red, yellow)."""
 
 
 class SumoWorld:
@@ -351,6 +356,30 @@ class SumoWorld:
         routes = self._class_routes.get(vtype.vclass if vtype else "", self.routes)
         route = self.route_of(vehicle_id)
         return routes.chain(route, route_index, lane_id, max_length_m, keep_lane=keep_lane)
+
+    def link_state(self, lane_id: str, next_id: str) -> str | None:
+        """SUMO's current state of the link from ``lane_id`` into ``next_id``; None: none.
+
+        ``next_id``: the link's first internal lane or the lane after the junction.
+        Signalled links: ``r`` red, ``u`` red-yellow, ``y`` / ``Y`` yellow, ``G`` / ``g``
+        green, ``o`` / ``O`` off; unsignalled ones have other letters (``M``, ``m``, ``=``).
+        """
+        for link in self.api.lane.getLinks(lane_id):
+            if next_id in (link[0], link[4]):  # succeeding lane, via (internal) lane
+                return str(link[5])
+        return None
+
+    def signal_stops(self, lane_ids: Sequence[str]) -> tuple[str, ...]:
+        """The lanes of a chain whose link into the next chain lane is red or yellow now.
+
+        The states are :data:`STOP_STATES`; a signal's stop line is its lane's end.
+        """
+        return tuple(
+            lane_id
+            for lane_id, next_id in itertools.pairwise(lane_ids)
+            if not lane_id.startswith(":")  # internal lanes have no signal of their own
+            and self.link_state(lane_id, next_id) in STOP_STATES
+        )
 
     # --- reading ------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:

@@ -34,7 +34,7 @@ from tests.planning.scenes import (
     single_lane,
     timed,
 )
-from tests.synthetic import fork_map
+from tests.synthetic import fork_map, lane_from_centerline, straight
 
 EGO_X, EGO_V = 20.0, 10.0
 LIM = PLAN_DEFAULT.limits
@@ -164,6 +164,38 @@ def test_obstacle_across_the_road_far_ahead_is_stopped_for_smoothly():
     assert tr.xy_m[-1, 0] + 2.25 <= EGO_X + 69.5 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
     assert tr.a_mps2.min() > -LIM.stop_decel_mps2  # a gentle stop
     assert_sane(result)
+
+
+def signalled_road() -> LaneMap:
+    """Lane A (x 0..60) ends at a signal's stop line; B (x 60..400) goes on."""
+    return LaneMap(
+        [
+            lane_from_centerline("A", straight(0, 60, 0.0, n=7), successors=("B",)),
+            lane_from_centerline("B", straight(60, 400, 0.0, n=35), predecessors=("A",)),
+        ],
+        map_id="signal",
+    )
+
+
+@pytest.mark.parametrize(
+    ("ego_x", "ego_v", "stops"),
+    [(20.0, 10.0, True), (50.0, 0.0, True), (48.0, 10.0, False), (61.0, 10.0, False)],
+    ids=["far", "at rest", "too late", "past"],
+)
+def test_a_red_signal_is_a_stop_fence_while_the_ego_can_still_stop(ego_x, ego_v, stops):
+    sc = scene(signalled_road(), moving("ego", ego_x, 0.0, ego_v))
+    planner = Planner()
+    result = planner.plan(sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes=("A",))
+    front = result.trajectory.xy_m[:, 0] + 2.25
+    if stops:  # the front stops the stop gap before the line (20 m: at 3 m/s^2 or less)
+        assert result.status in ACCEPTABLE and result.ok, result.fallback_reason
+        assert front.max() <= 60.0 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
+        assert result.trajectory.a_mps2.min() >= -PLAN_DEFAULT.speed.signal_decel_mps2
+    else:  # 4.75 m of room at 10 m/s needs over 10 m/s^2: too late, it drives on
+        assert front.max() > 70.0
+    assert_sane(result)
+    free = Planner().plan(sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes=("Z",))
+    assert free.trajectory.xy_m[-1, 0] + 2.25 > 70.0  # a lane off the route: no stop
 
 
 def crossing(x: float, arrive_s: float, v: float = 10.0) -> Track:

@@ -92,6 +92,23 @@ def test_the_spiders_unregulated_centre_gets_the_drawn_control(tmp_path):
     assert lanes[0] == lanes[1]
 
 
+def test_the_planner_stops_at_a_red_light_that_a_blind_driver_runs(inputs_cache):
+    # Grid episode 0 of seed 3 has traffic lights; its SDV meets a red at C2B2_2's end.
+    from lonplan.sim.drivers import ConstantSpeedDriver
+    from lonplan.sim.episode import run_episode
+
+    config = short_config(predictor="cv", duration_s=10.0)
+    blind = run_episode(
+        config, 0, driver=ConstantSpeedDriver(8.0), inputs_cache=inputs_cache
+    )  # fmt: skip
+    assert [lane for lane, _ in blind.red_light_events] == ["C2B2_2"]
+    trace = run_episode(config, 0, inputs_cache=inputs_cache)
+    assert trace.red_light_events == ()
+    assert {s.lane_ids[0] for s in trace.snapshots} == {"C2B2_2"}  # it waits on its lane
+    assert trace.sdv_speed_mps[-1] < 0.5 and all(c.has_trajectory for c in trace.cycles)
+    assert episode_metrics(trace, config)["red_lights"] == 0
+
+
 def test_controlled_episode_moves_the_sdv_where_asked(constant_speed_trace, sumo_trace):
     trace = constant_speed_trace
     assert trace.sdv_id == sumo_trace.sdv_id  # same seed, same traffic, same SDV

@@ -19,7 +19,7 @@ def _episode(i, collisions, km, progress, ttc=3.0, handover_safe=True):
         "near_miss_steps": 0, "min_ttc_s": ttc, "near_misses_lanes": int(ttc < 1.5),
         "near_miss_lanes_steps": int(ttc < 1.5), "min_ttc_lanes_s": ttc,
         "comfort_step_share": 1.0, "comfortable": True,
-        "drivable_violation_steps": 0,
+        "drivable_violation_steps": 0, "red_lights": i % 2,
         "plan_cycles": 100, "fallback_cycles": 1, "cycles_with_trajectory": 100,
         "solve_time_s": [0.001, 0.002], "cycle_time_s": [0.1], "timings_s": {"total": 10.0},
         "handover_wait_s": 0.0, "handover_safe": handover_safe,
@@ -42,6 +42,7 @@ def test_aggregate_pools_over_episodes():
     assert agg["near_misses_lanes_per_km"] == pytest.approx(2.0)
     assert agg["fallback_rate"] == 0.01 and agg["solve_time_s_p50"] == pytest.approx(0.0015)
     assert agg["unsafe_handovers"] == 1
+    assert agg["red_lights"] == 1 and agg["red_lights_per_km"] == pytest.approx(2.0)
 
 
 def test_compare_pairs_common_episodes_and_prints_a_table():
