@@ -83,6 +83,34 @@ def test_cli_compare(tmp_path, capsys):
         json.dumps({"settings": {"predictor": "cv", "seed": 5}})
     )
     assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 2
+    # runs from before regulate_junctions existed pair with unregulated runs only
+    (tmp_path / "lon" / "run.json").write_text(json.dumps({"settings": {"predictor": "lon"}}))
+    (tmp_path / "cv" / "run.json").write_text(
+        json.dumps({"settings": {"predictor": "cv", "regulate_junctions": True}})
+    )
+    assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 2
+    assert "regulate_junctions" in capsys.readouterr().err
+    (tmp_path / "cv" / "run.json").write_text(
+        json.dumps({"settings": {"predictor": "cv", "regulate_junctions": False}})
+    )
+    assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 0
+
+
+def test_cli_passes_unregulated_junctions_on(monkeypatch, tmp_path):
+    from lonplan.sim import runner
+
+    seen = []
+
+    def fake(out, config, *args, **kwargs):
+        seen.append(config.regulate_junctions)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(runner, "simulate", fake)
+    base = ["simulate", "--episodes", "1", "--out", str(tmp_path / "r")]
+    for extra in ([], ["--unregulated-junctions"]):
+        with pytest.raises(SystemExit):
+            main([*base, *extra])
+    assert seen == [True, False]
 
 
 def test_comparison_figure_draws_every_predictor(tmp_path):
