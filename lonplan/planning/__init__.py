@@ -18,7 +18,7 @@ from lonplan.planning.config import (
     VehicleLimits,
 )
 from lonplan.planning.fallback import comfortable_stop
-from lonplan.planning.planner import EgoState, Planner, plan
+from lonplan.planning.planner import EgoState, Planner, Signal, plan
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
 from lonplan.planning.reference_line import ReferenceLine, route_from_log
 from lonplan.planning.result import (
@@ -52,6 +52,7 @@ __all__ = [
     "QPStatus",
     "ReferenceLine",
     "RememberedDecision",
+    "Signal",
     "SolveTimes",
     "SolverConfig",
     "SpeedQP",

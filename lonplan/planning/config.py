@@ -275,9 +275,10 @@ class SpeedQPConfig:
         headway_s: time headway of the following distance (soft), on the lead actor's
             speed along the ego's path (:mod:`lonplan.planning.st`).
         stop_gap_m: gap kept to a stop fence (a blocking static obstacle).
-        signal_decel_mps2: a red or yellow signal's stop line is a stop fence while the
-            ego can stop before it at this deceleration or less; nearer, it is too late
-            to stop and the ego drives on (a driver's reading of a yellow light).
+        signal_decel_mps2: a red or yellow signal's stop line is a stop fence while a
+            jerk-limited stop from the ego's speed and acceleration, braking at this or
+            less, ends before it; nearer, it is too late to stop and the ego drives on (a
+            driver's reading of a yellow light).
         corridor_margin_m: an actor's footprint conflicts with the ego where it comes
             within the ego's half width plus this of the ego's path.
         relax_weight: slack weight (times w_slack) of the hard constraints when the

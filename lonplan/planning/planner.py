@@ -70,6 +70,7 @@ Shapes: n path knots, T speed steps.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -81,8 +82,8 @@ import numpy as np
 from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
-from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, SpeedQPConfig, VehicleLimits
-from lonplan.planning.fallback import comfortable_stop, shifted_profile
+from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, VehicleLimits
+from lonplan.planning.fallback import comfortable_stop, shifted_profile, stop_distance
 from lonplan.planning.obstacles import LateralBounds, StaticActor, first_contact, lateral_bounds
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
 from lonplan.planning.reference_line import ReferenceLine, route_from_log
@@ -130,6 +131,15 @@ _CONTACT_MARGIN_M = 0.1  # the world-frame check's clearance to a static actor's
 # The second plan of a lane-change cycle gets what the first left of the cycle's iteration
 # budget, but at least this share of it: the own lane is always planned.
 _SECOND_PLAN_MIN_SHARE = 1 / 3
+
+
+class Signal(enum.Enum):
+    """A signal's state at a route lane's stop line (the lane's end), as the planner reads it."""
+
+    RED = "red"
+    """Stop if a stop braking at up to the emergency deceleration still fits."""
+    YELLOW = "yellow"
+    """Stop if a comfortable one (``signal_decel_mps2``) still fits; else drive on."""
 
 
 @dataclass(frozen=True)
@@ -260,7 +270,7 @@ class Planner:
         route_lanes: Sequence[str] | None = None,
         cost_map: CostMap | None = None,
         stop_at_route_end: bool | None = None,
-        stop_lanes: Sequence[str] = (),
+        stop_lanes: Mapping[str, Signal] | None = None,
     ) -> PlanResult:
         """One planning cycle (see the module docstring).
 
@@ -274,10 +284,9 @@ class Planner:
             cost_map: the cost map; None: ``costmap(scene, t_index, predictor=predictor)``.
             stop_at_route_end: a stop fence where ``route_lanes`` end; None: the config's
                 ``stop_at_route_end``.
-            stop_lanes: route lanes whose end the ego must not pass, the stop lines of
-                red or yellow signals (lanes off the route are ignored); each is a stop
-                fence unless the ego can no longer stop before it at
-                ``config.speed.signal_decel_mps2``.
+            stop_lanes: route lanes whose end is the stop line of a red or yellow
+                signal, and its state (lanes off the route are ignored); each is a stop
+                fence unless it is too late to stop (:class:`Signal`).
 
         Raises:
             SceneError: no SDV, the SDV unobserved at ``t_index``, or too far from its route.
@@ -303,7 +312,7 @@ class Planner:
         cost_map: CostMap | None,
         stop_at_route_end: bool | None,
         qp_budget: int,
-        stop_lanes: Sequence[str] = (),
+        stop_lanes: Mapping[str, Signal] | None = None,
     ) -> PlanResult:
         """:meth:`plan` with the ADMM iterations that this plan's QPs may use together."""
         start = time.perf_counter()
@@ -336,7 +345,7 @@ class Planner:
             costmap_s = time.perf_counter() - before
         stop_at_end = cfg.stop_at_route_end if stop_at_route_end is None else stop_at_route_end
         result = self._cycle(
-            scene, t, ego, ref, cost_map, stop_at_end, qp_budget, frozenset(stop_lanes)
+            scene, t, ego, ref, cost_map, stop_at_end, qp_budget, dict(stop_lanes or {})
         )
         result = _with_total(result, time.perf_counter() - start - costmap_s)
         self.previous = result
@@ -349,7 +358,7 @@ class Planner:
         change_lanes: Sequence[str],
         keep_lanes: Sequence[str],
         cost_map: CostMap,
-        stop_lanes: Sequence[str] = (),
+        stop_lanes: Mapping[str, Signal] | None = None,
     ) -> tuple[PlanResult, bool]:
         """A cycle where the route needs a lane change now: change lanes, or wait for a gap.
 
@@ -441,7 +450,7 @@ class Planner:
         cost_map: CostMap,
         stop_at_end: bool,
         qp_budget: int,
-        stop_lanes: frozenset[str] = frozenset(),
+        stop_lanes: Mapping[str, Signal] | None = None,
     ) -> PlanResult:
         cfg = self.config
         stage = _Stage(qp_budget=qp_budget)
@@ -479,7 +488,7 @@ class Planner:
             fence_arcs.append(float(np.interp(lateral_stop_s, knots, path.arc_m)))
         if stop_at_end and ref.route_end_s_m < knots[-1]:
             fence_arcs.append(float(np.interp(ref.route_end_s_m, knots, path.arc_m)))
-        for line_s in _signal_lines(ref, stop_lanes, ego, s0, cfg.speed):
+        for line_s in _signal_lines(ref, stop_lanes or {}, ego, s0, cfg):
             fence_arcs.append(float(np.interp(line_s, knots, path.arc_m)))
         # The Frenet bounds are exact on a straight reference only: where the path bends
         # sharply, its boxes may still touch a static actor. A fence stops before that.
@@ -1306,24 +1315,38 @@ def _remembered(
 
 
 def _signal_lines(
-    ref: ReferenceLine, stop_lanes: frozenset[str], ego: EgoState, s_ego: float, cfg: SpeedQPConfig
+    ref: ReferenceLine,
+    stop_lanes: Mapping[str, Signal],
+    ego: EgoState,
+    s_ego: float,
+    cfg: PlanConfig,
 ) -> list[float]:
     """Reference s of the stop lines (ends of ``stop_lanes``) that the ego stops before.
 
-    ``s_ego``: the ego's center on ``ref``. A line that the ego's front has passed, or
-    that it can no longer stop ``stop_gap_m`` before at ``signal_decel_mps2``, is driven
-    through: too late to stop.
+    ``s_ego``: the ego's center on ``ref``. A line is driven through where the ego's front
+    has passed it, or where a jerk-limited stop from the ego's speed and acceleration no
+    longer ends ``stop_gap_m`` before it: braking at up to ``signal_decel_mps2`` at a
+    yellow, at up to the emergency deceleration at a red. (Judged by the speed alone, an
+    ego accelerating into a yellow would brake too late: the jerk limit takes a second to
+    turn the acceleration into braking.)
     """
+    if not stop_lanes:
+        return []
     front = s_ego + ego.length_m / 2
-    v = max(ego.v_mps, 0.0)
-    lines = []
-    for lane_id, end_s in zip(ref.lane_ids, ref.lane_end_s_m, strict=True):
-        if lane_id not in stop_lanes or end_s < front:
-            continue
-        room = max(float(end_s) - front - cfg.stop_gap_m, 0.1)
-        if v * v <= 2.0 * cfg.signal_decel_mps2 * room:
-            lines.append(float(end_s))
-    return lines
+    v0 = max(ego.v_mps, 0.0)
+    a0 = _start_acceleration(v0, ego.a_mps2, cfg.limits)
+    decel = {
+        Signal.RED: cfg.limits.emergency_decel_mps2,
+        Signal.YELLOW: cfg.speed.signal_decel_mps2,
+    }
+    needed = {state: stop_distance(v0, a0, d, cfg.limits) for state, d in decel.items()}
+    return [
+        float(end_s)
+        for lane_id, end_s in zip(ref.lane_ids, ref.lane_end_s_m, strict=True)
+        if lane_id in stop_lanes
+        and end_s >= front
+        and (v0 < 0.1 or needed[stop_lanes[lane_id]] <= float(end_s) - front - cfg.speed.stop_gap_m)
+    ]
 
 
 def plan(
@@ -1334,7 +1357,7 @@ def plan(
     route_lanes: Sequence[str] | None = None,
     cost_map: CostMap | None = None,
     planner: Planner | None = None,
-    stop_lanes: Sequence[str] = (),
+    stop_lanes: Mapping[str, Signal] | None = None,
 ) -> PlanResult:
     """Plan the SDV's next 8 s (see the module docstring for the cycle).
 
@@ -1347,8 +1370,8 @@ def plan(
         cost_map: the cost map; None: built with :func:`lonplan.costmap.costmap`.
         planner: a :class:`Planner` to use (its workspaces and previous plan); None: the
             process-wide planner of ``config``.
-        stop_lanes: route lanes whose end is a red or yellow signal's stop line (see
-            :meth:`Planner.plan`).
+        stop_lanes: route lanes whose end is a red or yellow signal's stop line, and its
+            state (see :meth:`Planner.plan`).
 
     Returns:
         The :class:`PlanResult`.

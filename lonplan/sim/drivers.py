@@ -340,7 +340,7 @@ class PlannerDriver(Driver):
                     planner=self.planner, stop_lanes=stops,
                 )  # fmt: skip
             else:
-                stops += world.signal_stops(keep_route.lane_ids)
+                stops.update(world.signal_stops(keep_route.lane_ids))
                 result, changes = self.planner.plan_lane_change(
                     scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map, stops
                 )

@@ -77,10 +77,13 @@ from lonplan.sim.safety import (
     sdv_ttc,
 )
 from lonplan.sim.sumo import PROFILES, build_inputs, cached_inputs, sumo_api, sumo_command
-from lonplan.sim.world import HistoryBuffer, Snapshot, SumoWorld, collision_log_count
-
-RED_STATES = frozenset("ru")
-"""SUMO link states that forbid entering the junction (red, red-yellow)."""
+from lonplan.sim.world import (
+    RED_STATES,
+    HistoryBuffer,
+    Snapshot,
+    SumoWorld,
+    collision_log_count,
+)
 
 SETTINGS_BEFORE = {"regulate_junctions": False}
 """Settings that runs written before they existed had (read into their ``run.json``)."""

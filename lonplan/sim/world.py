@@ -24,7 +24,6 @@ Shapes: A vehicles in a snapshot (the SDV first), T buffered steps.
 from __future__ import annotations
 
 import collections
-import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +36,7 @@ from lonplan.datagen.traffic import STEP_S, VehicleType
 from lonplan.errors import SimulationError
 from lonplan.geometry import FloatArray, wrap_angle
 from lonplan.map.lane_map import LaneKind, LaneMap
+from lonplan.planning.planner import Signal
 from lonplan.scene import ActorKind, Scene, Track
 from lonplan.sim.routes import LaneChain, RouteLanes
 
@@ -126,6 +126,8 @@ _KIND_BY_VCLASS = {
 
 STOP_STATES = frozenset("ruyY")
 """SUMO link states at which a driver stops at the line if it still can (red, yellow)."""
+RED_STATES = frozenset("ru")
+"""SUMO link states that forbid entering the junction (red, red-yellow)."""
 
 
 class SumoWorld:
@@ -369,17 +371,38 @@ class SumoWorld:
                 return str(link[5])
         return None
 
-    def signal_stops(self, lane_ids: Sequence[str]) -> tuple[str, ...]:
-        """The lanes of a chain whose link into the next chain lane is red or yellow now.
+    def signals_ahead(self) -> dict[str, str]:
+        """The red and yellow signals on the SDV's route ahead: incoming edge -> state.
 
-        The states are :data:`STOP_STATES`; a signal's stop line is its lane's end.
+        SUMO's own view (``vehicle.getNextTLS``): the state of the link the SDV's route
+        uses at each signal ahead, the lane it enters that link from being on the edge.
         """
-        return tuple(
-            lane_id
-            for lane_id, next_id in itertools.pairwise(lane_ids)
-            if not lane_id.startswith(":")  # internal lanes have no signal of their own
-            and self.link_state(lane_id, next_id) in STOP_STATES
-        )
+        assert self.sdv_id is not None
+        ahead: dict[str, str] = {}
+        for tls_id, index, _, state in self.api.vehicle.getNextTLS(self.sdv_id):
+            if state in STOP_STATES:
+                from_lane = self.api.trafficlight.getControlledLinks(tls_id)[index][0][0]
+                ahead.setdefault(self.api.lane.getEdgeID(from_lane), state)
+        return ahead
+
+    def signal_stops(self, lane_ids: Sequence[str]) -> dict[str, Signal]:
+        """The lanes of a chain that end at a red or yellow signal on the SDV's route.
+
+        Every chain lane on the signal's incoming edge counts: an edge's lanes end at the
+        same stop line, and the SDV may still have to change onto the lane that the route's
+        link leaves from.
+        """
+        ahead = self.signals_ahead()
+        if not ahead:
+            return {}
+        stops = {}
+        for lane_id in lane_ids:
+            if lane_id.startswith(":"):  # internal lanes have no signal of their own
+                continue
+            state = ahead.get(self.api.lane.getEdgeID(lane_id))
+            if state is not None:
+                stops[lane_id] = Signal.RED if state in RED_STATES else Signal.YELLOW
+        return stops
 
     # --- reading ------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:

@@ -19,6 +19,7 @@ from lonplan.planning import (
     PlanResult,
     PlanStatus,
     RememberedDecision,
+    Signal,
     plan,
 )
 from lonplan.planning.obstacles import StaticActor, first_contact
@@ -178,23 +179,45 @@ def signalled_road() -> LaneMap:
 
 
 @pytest.mark.parametrize(
-    ("ego_x", "ego_v", "stops"),
-    [(20.0, 10.0, True), (50.0, 0.0, True), (48.0, 10.0, False), (61.0, 10.0, False)],
-    ids=["far", "at rest", "too late", "past"],
+    ("ego_x", "ego_v", "ego_a", "signal", "stops"),
+    [
+        (20.0, 10.0, 0.0, Signal.YELLOW, True),
+        (50.0, 0.0, 0.0, Signal.YELLOW, True),
+        (43.75, 7.0, 0.0, Signal.YELLOW, True),
+        (43.75, 7.0, 2.0, Signal.YELLOW, False),
+        (37.75, 10.0, 0.0, Signal.YELLOW, False),
+        (37.75, 10.0, 0.0, Signal.RED, True),
+        (48.0, 10.0, 0.0, Signal.RED, False),
+        (61.0, 10.0, 0.0, Signal.RED, False),
+    ],
+    ids=["far", "at rest", "steady", "accelerating", "yellow", "red", "too late", "past"],
 )
-def test_a_red_signal_is_a_stop_fence_while_the_ego_can_still_stop(ego_x, ego_v, stops):
-    sc = scene(signalled_road(), moving("ego", ego_x, 0.0, ego_v))
-    planner = Planner()
-    result = planner.plan(sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes=("A",))
+def test_a_signal_is_a_stop_fence_while_the_ego_can_still_stop(ego_x, ego_v, ego_a, signal, stops):
+    # 11 m from the front to the stop gap at 7 m/s: a jerk-limited stop at 3 m/s^2 needs
+    # 10.7 m from a steady speed, but some 16 m from 2 m/s^2 of acceleration (the jerk
+    # limit takes 1.25 s to turn it into braking): too late at a yellow. 17 m at 10 m/s:
+    # a yellow needs 20 m, a red is stopped for at up to 6 m/s^2 (15 m).
+    ego = moving("ego", ego_x, 0.0, ego_v)
+    t = (np.arange(STEPS) - (STEPS - 1)) * 0.1
+    ego = dataclasses.replace(
+        ego, velocity_mps=np.stack([ego_v + ego_a * t, np.zeros(STEPS)], axis=1)
+    )
+    sc = scene(signalled_road(), ego)
+    result = Planner().plan(
+        sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes={"A": signal}
+    )
     front = result.trajectory.xy_m[:, 0] + 2.25
-    if stops:  # the front stops the stop gap before the line (20 m: at 3 m/s^2 or less)
-        assert result.status in ACCEPTABLE and result.ok, result.fallback_reason
+    if stops:  # the front stops the stop gap before the line
         assert front.max() <= 60.0 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
-        assert result.trajectory.a_mps2.min() >= -PLAN_DEFAULT.speed.signal_decel_mps2
-    else:  # 4.75 m of room at 10 m/s needs over 10 m/s^2: too late, it drives on
+        if signal is Signal.YELLOW:  # and within comfort
+            assert result.status in ACCEPTABLE and result.ok, result.fallback_reason
+            assert result.trajectory.a_mps2.min() >= LIM.a_comfort_min_mps2
+    else:  # too late to stop: it drives on
         assert front.max() > 70.0
     assert_sane(result)
-    free = Planner().plan(sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes=("Z",))
+    free = Planner().plan(
+        sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes={"Z": Signal.RED}
+    )
     assert free.trajectory.xy_m[-1, 0] + 2.25 > 70.0  # a lane off the route: no stop
 
 
