@@ -333,14 +333,16 @@ class PlannerDriver(Driver):
                 cost_map = dataclasses.replace(cost_map, trajectories=trajectories)
             changes = False
             # The SDV stops at red and yellow signals on either chain while it still can.
-            stops = world.signal_stops(route.lane_ids)
+            chains = (
+                route.lane_ids if keep_route is None else (*route.lane_ids, *keep_route.lane_ids)
+            )
+            stops = world.signal_stops(chains)
             if keep_route is None:
                 result = plan(
                     scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map,
                     planner=self.planner, stop_lanes=stops,
                 )  # fmt: skip
             else:
-                stops.update(world.signal_stops(keep_route.lane_ids))
                 result, changes = self.planner.plan_lane_change(
                     scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map, stops
                 )

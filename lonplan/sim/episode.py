@@ -319,8 +319,8 @@ class EpisodeTrace:
         near_miss_events: (actor id, time) of each first near-miss step with an actor.
         near_miss_lanes_events: the same by ``min_ttc_lanes_s``'s TTC.
         red_light_events: (lane id, time) of each time the SDV entered a junction from a
-            lane whose link into its route's next lane was red (:data:`RED_STATES`) the
-            step before.
+            lane whose signal on its route was red (:data:`RED_STATES`) the step before
+            (:meth:`SumoWorld.signal_at_end`, the planner's view of the signals too).
         cycles: one record per planning cycle.
         snapshots: the per-step snapshots (for figures).
         motions: (T,) the motion followed at each step (None under SUMO's control).
@@ -529,14 +529,6 @@ def _safe_to_hand_over(world: SumoWorld, snap: Snapshot, config: SimConfig) -> b
     )
 
 
-def _route_link_state(world: SumoWorld, route: LaneChain | None, lane: str) -> str | None:
-    """The state of the link from ``lane`` into the route's next lane (None: no link)."""
-    if route is None or lane not in route.lane_ids:
-        return None
-    i = route.lane_ids.index(lane)
-    return world.link_state(lane, route.lane_ids[i + 1]) if i + 1 < len(route.lane_ids) else None
-
-
 def _step_ttcs(
     world: SumoWorld, snap: Snapshot, route: LaneChain | None, config: SimConfig
 ) -> tuple[FloatArray, FloatArray]:
@@ -656,7 +648,7 @@ def _drive(
     route: LaneChain | None = None
     ended = "duration"
     red_lights: list[tuple[str, float]] = []
-    # The SDV's normal lane and the state of its route's link out of it, a step ago.
+    # The SDV's normal lane and the state of its route's signal at that lane's end, a step ago.
     signal: tuple[str, str | None] | None = None
     for k in range(config.num_steps + 1):
         if k > 0:
@@ -692,7 +684,7 @@ def _drive(
                 red_lights.append((signal[0], now))
             signal = None
         else:
-            signal = (lane, _route_link_state(world, route, lane))
+            signal = (lane, world.signal_at_end(lane))
         others = slice(1, None)
         oc, oh = snap.center_m[others], snap.heading_rad[others]
         ol, ow = snap.length_m[others], snap.width_m[others]

@@ -359,18 +359,6 @@ class SumoWorld:
         route = self.route_of(vehicle_id)
         return routes.chain(route, route_index, lane_id, max_length_m, keep_lane=keep_lane)
 
-    def link_state(self, lane_id: str, next_id: str) -> str | None:
-        """SUMO's current state of the link from ``lane_id`` into ``next_id``; None: none.
-
-        ``next_id``: the link's first internal lane or the lane after the junction.
-        Signalled links: ``r`` red, ``u`` red-yellow, ``y`` / ``Y`` yellow, ``G`` / ``g``
-        green, ``o`` / ``O`` off; unsignalled ones have other letters (``M``, ``m``, ``=``).
-        """
-        for link in self.api.lane.getLinks(lane_id):
-            if next_id in (link[0], link[4]):  # succeeding lane, via (internal) lane
-                return str(link[5])
-        return None
-
     def signals_ahead(self) -> dict[str, str]:
         """The red and yellow signals on the SDV's route ahead: incoming edge -> state.
 
@@ -393,16 +381,21 @@ class SumoWorld:
         link leaves from.
         """
         ahead = self.signals_ahead()
-        if not ahead:
-            return {}
         stops = {}
-        for lane_id in lane_ids:
-            if lane_id.startswith(":"):  # internal lanes have no signal of their own
-                continue
-            state = ahead.get(self.api.lane.getEdgeID(lane_id))
+        for lane_id in lane_ids if ahead else ():
+            state = self._signal_at_end(lane_id, ahead)
             if state is not None:
                 stops[lane_id] = Signal.RED if state in RED_STATES else Signal.YELLOW
         return stops
+
+    def signal_at_end(self, lane_id: str) -> str | None:
+        """The red or yellow state of the SDV's route's signal at ``lane_id``'s end, if any."""
+        return self._signal_at_end(lane_id, self.signals_ahead())
+
+    def _signal_at_end(self, lane_id: str, ahead: Mapping[str, str]) -> str | None:
+        if lane_id.startswith(":") or not ahead:  # internal lanes have no signal of their own
+            return None
+        return ahead.get(self.api.lane.getEdgeID(lane_id))
 
     # --- reading ------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:
