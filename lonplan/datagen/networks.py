@@ -84,12 +84,10 @@ class NetworkSpec:
         """Command-line options of netgenerate (without the binary and ``-o``)."""
         args = [
             "--seed", str(self.netgenerate_seed),
-            "--no-internal-links", "false",
-            "--no-turnarounds", "true",
+            *BUILD_OPTIONS,
             "--default.lanenumber", str(self.lanes),
             "--default.speed", f"{self.speed_mps:.2f}",
             "--default.junctions.type", self.junction_type,
-            "--tls.guess", "false",
         ]  # fmt: skip
         if self.random_lanes:
             args.append("--random-lanenumber")
@@ -142,6 +140,10 @@ class NetworkSpec:
             "netgenerate_seed": self.netgenerate_seed,
         }
 
+
+BUILD_OPTIONS = ("--no-internal-links", "false", "--no-turnarounds", "true", "--tls.guess", "false")
+"""Options of every network build (netgenerate, and netconvert where a network is rebuilt):
+junction internal lanes, no turnarounds, no guessed traffic lights."""
 
 _JUNCTION_TYPES = ("traffic_light", "priority", "right_before_left")
 _JUNCTION_P = (0.5, 0.35, 0.15)

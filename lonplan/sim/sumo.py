@@ -31,7 +31,7 @@ from types import ModuleType
 import numpy as np
 
 from lonplan.datagen.generate import scene_seed
-from lonplan.datagen.networks import NetworkKind, NetworkSpec, draw_network
+from lonplan.datagen.networks import BUILD_OPTIONS, NetworkKind, NetworkSpec, draw_network
 from lonplan.datagen.sumo_tools import (
     python_tool_command,
     run_sumo_command,
@@ -255,9 +255,7 @@ def regulate_junctions(net: Path, junction_type: str, work: Path, what: str) -> 
             sumo_binary("netconvert"),
             "-s", net,
             "-n", patch,
-            "--no-internal-links", "false",
-            "--no-turnarounds", "true",
-            "--tls.guess", "false",
+            *BUILD_OPTIONS,
             "-o", rebuilt,
         ],
         f"{what}: netconvert (regulating {', '.join(ids)})",
