@@ -1,11 +1,14 @@
 """LaneOccupancyNet on the CPU: inference paths/s and training samples/s, LITE and PAPER.
 
 lonplan runs the network as ``predict_all`` and the trainer do: one batch, channels-last
-tensors (oneDNN's fast layout for depthwise convolutions), under ``torch.inference_mode``
-for inference. The reference is the straightforward use of the same network: one forward
-call per path in the default (NCHW) layout under ``torch.no_grad`` for inference, and NCHW
-batches for training. Both compute the same numbers (checked). Peak memory is the process's
-maximum resident set size after each case (it only grows, so rows are in run order), and
+tensors (oneDNN's fast layout for depthwise convolutions), and for inference under
+``torch.inference_mode`` with the batch norms folded into the convolutions
+(:func:`lonplan.models.mobilenet.fuse_batch_norms`). The reference is the straightforward
+use of the same network: one forward call per path in the default (NCHW) layout under
+``torch.no_grad``, batch norms as trained, for inference, and NCHW batches for training.
+Both compute the same numbers (checked; for training, the weights after the same number of
+steps, on fresh networks apart from the timing). Peak memory is the process's maximum
+resident set size after each case (it only grows, so rows are in run order), and
 ``predict_all`` end to end (paths, rasters, features, network) on the real AV2 scene is
 reported as a note.
 """
@@ -23,6 +26,7 @@ from benchmarks.harness import Budget, Row, measure
 from lonplan.config import MODEL_LITE, MODEL_PAPER, ModelConfig
 from lonplan.features import ACTOR_FEATURES, PATH_FEATURES
 from lonplan.models.lon import RASTER_PX, LaneOccupancyNet, masked_bce
+from lonplan.models.mobilenet import fuse_batch_norms
 
 NAME = "lon_model"
 F = len(ACTOR_FEATURES) + len(PATH_FEATURES)
@@ -65,6 +69,32 @@ def _train_step(
     return float(loss.detach())
 
 
+def _trainee(
+    config: ModelConfig, channels_last: bool
+) -> tuple[torch.nn.Module, torch.optim.Optimizer]:
+    """A fresh network in training mode (seeded alike for both layouts) and its optimizer."""
+    torch.manual_seed(1)
+    net = LaneOccupancyNet(config).train()
+    if channels_last:
+        net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    return net, torch.optim.Adam(net.parameters(), lr=1e-4)
+
+
+def _same_weights_after_steps(
+    config: ModelConfig, x: torch.Tensor, f: torch.Tensor, labels: torch.Tensor, steps: int = 3
+) -> bool:
+    """Whether both layouts give the same weights after the same number of steps.
+
+    Checked apart from the timing, whose number of steps depends on the time budget.
+    """
+    nets = {layout: _trainee(config, layout) for layout in (True, False)}
+    for layout, (net, opt) in nets.items():
+        for _ in range(steps):
+            _train_step(net, opt, x, f, labels, layout)
+    a, b = (dict(net.named_parameters()) for net, _ in nets.values())
+    return all(torch.allclose(a[k], b[k], atol=1e-3) for k in a)
+
+
 def run(settings: Settings, log: list[str]) -> list[Row]:
     """Inference and training rows for both presets."""
     torch.manual_seed(0)
@@ -76,6 +106,7 @@ def run(settings: Settings, log: list[str]) -> list[Row]:
         x, f = _inputs(config, batch)
         net_cl = LaneOccupancyNet(config).eval().to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         net_cl.load_state_dict(net.state_dict())
+        net_cl = fuse_batch_norms(net_cl)
         lon_t, ours = measure(partial(_infer_batched, net_cl, x, f), budget)
         ref_t, theirs = measure(partial(_infer_one_by_one, net, x, f), budget)
         diff = float((ours - theirs).abs().max())
@@ -99,21 +130,14 @@ def run(settings: Settings, log: list[str]) -> list[Row]:
             )
         )
         labels = torch.randint(-1, 2, (batch, len(config.horizons_s), config.num_cells))
-        nets = {}
-        for layout in ("channels_last", "nchw"):
-            torch.manual_seed(1)
-            n = LaneOccupancyNet(config).train()
-            if layout == "channels_last":
-                n = n.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-            nets[layout] = (n, torch.optim.Adam(n.parameters(), lr=1e-4))
         step_budget = Budget(1, 3, 2, 8.0) if settings.quick else Budget(1, 5, 3, 20.0)
         lon_t, _ = measure(
-            partial(_train_step, *nets["channels_last"], x, f, labels, True), step_budget
+            partial(_train_step, *_trainee(config, True), x, f, labels, True), step_budget
         )
-        ref_t, _ = measure(partial(_train_step, *nets["nchw"], x, f, labels, False), step_budget)
-        a = dict(nets["channels_last"][0].named_parameters())
-        b = dict(nets["nchw"][0].named_parameters())
-        same = all(torch.allclose(a[k], b[k], atol=1e-3) for k in a)
+        ref_t, _ = measure(
+            partial(_train_step, *_trainee(config, False), x, f, labels, False), step_budget
+        )
+        same = _same_weights_after_steps(config, x, f, labels)
         rows.append(
             Row(
                 benchmark=f"{NAME}_train_{config.name}",

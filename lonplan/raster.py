@@ -764,7 +764,12 @@ def actor_mask(scene_raster: UInt8Array) -> BoolArray:
     return np.asarray(scene_raster).max(axis=-1) > ACTOR_THRESHOLD
 
 
-def fill_polygons_exact(rings_px: FloatArray, shape_px: tuple[int, int]) -> BoolArray:
+def fill_polygons_exact(
+    rings_px: FloatArray,
+    shape_px: tuple[int, int],
+    groups: IntArray | None = None,
+    num_groups: int = 1,
+) -> BoolArray:
     """(H,W) True at the pixels whose centre lies inside any of the polygons.
 
     A vectorized scanline fill (even-odd within a ring, union over rings), half-open like
@@ -775,10 +780,15 @@ def fill_polygons_exact(rings_px: FloatArray, shape_px: tuple[int, int]) -> Bool
     Args:
         rings_px: (N,V,2) polygon rings in pixel coordinates (x = col, y = row), not closed.
         shape_px: (H, W).
+        groups: optional (N,) index in ``[0, num_groups)`` of each ring's mask: then the
+            result is (num_groups,H,W), the union of each group's rings, in one pass.
+        num_groups: G, the number of masks when ``groups`` is given.
     """
     h, w = shape_px
+    g = 1 if groups is None else num_groups
     if len(rings_px) == 0:
-        return np.zeros((h, w), bool)
+        empty = np.zeros((g, h, w), bool)
+        return empty[0] if groups is None else empty
     a = rings_px
     b = np.roll(rings_px, -1, axis=1)
     y = np.arange(h, dtype=np.float64)[None, None, :]  # row centres
@@ -793,13 +803,17 @@ def fill_polygons_exact(rings_px: FloatArray, shape_px: tuple[int, int]) -> Bool
     c0 = np.clip(np.ceil(np.where(ok, start, 0.0)), 0, w).astype(np.int64)
     c1 = np.clip(np.ceil(np.where(ok, end, 0.0)), 0, w).astype(np.int64)
     ok &= c1 > c0
-    rows = np.broadcast_to(np.arange(h), ok.shape)[ok]
     stride = w + 1
     size = h * stride
-    diff = np.bincount(rows * stride + c0[ok], minlength=size) - np.bincount(
-        rows * stride + c1[ok], minlength=size
+    rows = np.broadcast_to(np.arange(h), ok.shape) * stride
+    if groups is not None:  # each group's runs in its own (H, W + 1) block
+        rows = rows + (np.asarray(groups, np.int64) * size)[:, None, None]
+    rows = rows[ok]
+    diff = np.bincount(rows + c0[ok], minlength=g * size) - np.bincount(
+        rows + c1[ok], minlength=g * size
     )
-    return np.cumsum(diff.reshape(h, stride)[:, :w], axis=1) > 0
+    filled = np.cumsum(diff.reshape(g, h, stride)[:, :, :w], axis=2) > 0
+    return filled[0] if groups is None else filled
 
 
 def path_mask(
@@ -821,12 +835,35 @@ def path_mask(
     Raises:
         SceneError: unknown actor, bad ``t_index``, or the actor not observed there.
     """
+    return path_masks([path], scene, actor_id, t_index, config)[0]
+
+
+def path_masks(
+    paths: Sequence[LanePath],
+    scene: Scene,
+    actor_id: str,
+    t_index: int,
+    config: RasterConfig = RASTER_LITE,
+) -> BoolArray:
+    """(P,H,W) :func:`path_mask` of each of an actor's paths, filled in one pass.
+
+    The paths must share the cell layout (K cells of V vertices), as one
+    :class:`~lonplan.config.PathConfig`'s paths do.
+
+    Raises:
+        SceneError: unknown actor, bad ``t_index``, or the actor not observed there.
+    """
     _, xy, heading = _check_actor(scene, actor_id, t_index)
-    rings = affine_apply(raster_from_world(xy, heading, config), path.cell_vertices_m)
     h, w = config.shape_px
-    lo, hi = rings.min(axis=1), rings.max(axis=1)
-    seen = path.cell_valid & (hi[:, 0] >= 0) & (lo[:, 0] < w) & (hi[:, 1] >= 0) & (lo[:, 1] < h)
-    return fill_polygons_exact(rings[seen], (h, w))
+    if not paths:
+        return np.zeros((0, h, w), bool)
+    vertices = np.stack([p.cell_vertices_m for p in paths])  # (P,K,V,2)
+    valid = np.stack([p.cell_valid for p in paths])  # (P,K)
+    rings = affine_apply(raster_from_world(xy, heading, config), vertices)
+    lo, hi = rings.min(axis=2), rings.max(axis=2)
+    seen = valid & (hi[..., 0] >= 0) & (lo[..., 0] < w) & (hi[..., 1] >= 0) & (lo[..., 1] < h)
+    owner = np.broadcast_to(np.arange(len(paths))[:, None], seen.shape)
+    return fill_polygons_exact(rings[seen], (h, w), owner[seen], len(paths))
 
 
 def composite_path(scene_raster: UInt8Array, mask: BoolArray) -> UInt8Array:

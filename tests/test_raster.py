@@ -26,12 +26,14 @@ from lonplan.raster import (
     SDV_RGB,
     StaticMapRaster,
     actor_mask,
+    affine_apply,
     composite_path,
     fill_polygons_exact,
     hue_rotation,
     lane_rgb,
     pack_mask,
     path_mask,
+    path_masks,
     plot_raster_to_file,
     raster_from_world,
     render_scene,
@@ -426,8 +428,13 @@ def test_real_av2_scene(real_scene) -> None:
         warnings.simplefilter("ignore")
         paths = candidate_paths(scene, "139400", 49)
     image = render_scene(scene, "139400", 49)
-    masks = np.stack([path_mask(p, scene, "139400", 49) for p in paths])
-    assert masks.any(axis=(1, 2)).all()
+    masks = path_masks(paths, scene, "139400", 49)
+    assert len(paths) > 1 and masks.any(axis=(1, 2)).all()
+    track = scene.track("139400")
+    to_px = raster_from_world(track.xy_m[49], track.heading_rad[49], RASTER_LITE)
+    for p, mask in zip(paths, masks, strict=True):  # the one pass = each path filled alone
+        rings = affine_apply(to_px, p.cell_vertices_m[p.cell_valid])
+        assert (fill_polygons_exact(rings, RASTER_LITE.shape_px) == mask).all()
     out = composite_path(image, masks)
     assert (
         (out == np.array(PATH_RGB, np.uint8)).all(axis=-1) == (masks & ~actor_mask(image))

@@ -138,10 +138,10 @@ def predict_cells(
     )
     speeds = np.concatenate([_sample_speeds(path) for path, _ in shards])[index]
     probs, labels = [], []
-    model.net.eval()
     with torch.inference_mode():
         for raster, feats, lab, _ in loader:
-            logits = model.net(raster.contiguous(memory_format=torch.channels_last), feats)
+            x = raster.contiguous(memory_format=torch.channels_last)
+            logits = model.inference_net(x, feats)
             probs.append(torch.sigmoid(logits).double().numpy())
             labels.append(lab.numpy())
     p = np.concatenate(probs)  # (S, R, K)

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from lonplan.config import PATHS_PAPER, RASTER_PRESETS, ModelConfig, PathConfig, RasterConfig
 from lonplan.errors import CheckpointError, ConfigError, SceneWarning
@@ -28,9 +29,10 @@ from lonplan.features import FeatureNormalizer, actor_features, path_features
 from lonplan.geometry import FloatArray
 from lonplan.models.checkpoint import config_from_dict, load_state, normalizer_from, read_checkpoint
 from lonplan.models.lon import LaneOccupancyNet
+from lonplan.models.mobilenet import fuse_batch_norms
 from lonplan.paths import LanePath, candidate_paths
 from lonplan.predictors.path_occupancy import ActorState, PathOccupancy, actor_state
-from lonplan.raster import StaticMapRaster, composite_path, path_mask, render_scene
+from lonplan.raster import StaticMapRaster, composite_path, path_masks, render_scene
 from lonplan.scene import ActorKind, Scene
 
 SHIPPED_MODEL = "lon_lite.pt"
@@ -39,7 +41,12 @@ SERVED_KINDS = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLI
 
 @dataclass(frozen=True, eq=False)
 class LoadedModel:
-    """A LaneOccupancyNet ready for inference, with what it was trained with."""
+    """A LaneOccupancyNet ready for inference, with what it was trained with.
+
+    ``net`` is the checkpoint's network (eval mode); ``inference_net`` the same function with
+    its batch norms folded into the convolutions (:func:`fuse_batch_norms`), which the
+    predictions run.
+    """
 
     net: LaneOccupancyNet
     config: ModelConfig
@@ -47,6 +54,7 @@ class LoadedModel:
     raster: RasterConfig
     card: dict[str, Any]
     source: str
+    inference_net: nn.Module
 
     @property
     def horizons_s(self) -> tuple[float, ...]:
@@ -87,6 +95,7 @@ def _load(path: Path) -> LoadedModel:
         raster=RASTER_PRESETS[config.raster],
         card=dict(extra.get("card", {})),
         source=str(path),
+        inference_net=fuse_batch_norms(net),
     )
 
 
@@ -119,7 +128,10 @@ def predict_all(
             tid for tid, tr in scene.tracks.items() if tr.kind in SERVED_KINDS and tr.valid[t]
         ]
     static = StaticMapRaster(scene.map, model.raster)
-    images, feats, owners, all_paths = [], [], [], {}
+    # Per actor: its paths' rasters (P,H,W,3) uint8 and [actor, path] features (P,F).
+    images: list[np.ndarray] = []
+    feats: list[np.ndarray] = []
+    all_paths: dict[str, list[LanePath]] = {}
     for actor_id in actor_ids:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", SceneWarning)
@@ -128,25 +140,24 @@ def predict_all(
             continue
         all_paths[actor_id] = paths
         base = render_scene(scene, actor_id, t, model.raster, static=static)
+        images.append(composite_path(base, path_masks(paths, scene, actor_id, t, model.raster)))
         a = model.normalizer.actor(actor_features(scene, actor_id, t))
         pf = model.normalizer.path(path_features(scene, actor_id, t, paths))
-        for i, path in enumerate(paths):
-            images.append(composite_path(base, path_mask(path, scene, actor_id, t, model.raster)))
-            feats.append(np.concatenate([a, pf[i]]))
-            owners.append(actor_id)
+        feats.append(np.concatenate([np.broadcast_to(a, (len(paths), len(a))), pf], axis=1))
     if not images:
         return {}
+    image_all, feat_all = np.concatenate(images), np.concatenate(feats)
     probs = []
     with torch.inference_mode():
-        for lo in range(0, len(images), batch_size):
+        for lo in range(0, len(image_all), batch_size):
             x = (
-                torch.from_numpy(np.stack(images[lo : lo + batch_size]))
+                torch.from_numpy(image_all[lo : lo + batch_size])
                 .permute(0, 3, 1, 2)
                 .float()
                 .div_(255.0)
             )
-            f = torch.from_numpy(np.stack(feats[lo : lo + batch_size]))
-            logits = model.net(x.contiguous(memory_format=torch.channels_last), f)
+            f = torch.from_numpy(feat_all[lo : lo + batch_size])
+            logits = model.inference_net(x.contiguous(memory_format=torch.channels_last), f)
             probs.append(torch.sigmoid(logits).double().numpy())
     p_all = np.concatenate(probs)  # (sum P, R, K)
     out: dict[str, PathOccupancy] = {}

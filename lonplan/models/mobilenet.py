@@ -5,8 +5,12 @@ Shapes: B batch, C channels, H x W feature map.
 
 from __future__ import annotations
 
+import copy
+import itertools
+
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 
 def make_divisible(channels: float, divisor: int = 8) -> int:
@@ -76,3 +80,24 @@ def init_weights(module: nn.Module) -> None:
         elif isinstance(m, nn.Linear):
             nn.init.normal_(m.weight, 0.0, 0.01)
             nn.init.zeros_(m.bias)
+
+
+def fuse_batch_norms(net: nn.Module) -> nn.Module:
+    """An eval-mode copy of ``net`` with each Conv2d -> BatchNorm2d pair folded into the conv.
+
+    In eval mode a batch norm is a per-channel affine map, so folding it into the preceding
+    convolution's weights and bias gives the same function (to float rounding) without the
+    memory-bound normalization pass: on one CPU thread LaneOccupancyNet's LITE forward takes
+    about half the time. For inference only: the copy has no batch norms left to train.
+    ``net`` itself is left unchanged.
+    """
+    fused = copy.deepcopy(net).eval()
+    for module in fused.modules():
+        if not isinstance(module, nn.Sequential):
+            continue
+        children = list(module.named_children())
+        for (conv_name, conv), (bn_name, bn) in itertools.pairwise(children):
+            if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                setattr(module, conv_name, fuse_conv_bn_eval(conv, bn))
+                setattr(module, bn_name, nn.Identity())
+    return fused

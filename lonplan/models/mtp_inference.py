@@ -19,12 +19,14 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from lonplan.config import RASTER_PRESETS, MTPConfig, RasterConfig
 from lonplan.errors import CheckpointError, ConfigError
 from lonplan.features import FeatureNormalizer, actor_features
 from lonplan.models.checkpoint import config_from_dict, load_state, normalizer_from, read_checkpoint
 from lonplan.models.inference import SERVED_KINDS
+from lonplan.models.mobilenet import fuse_batch_norms
 from lonplan.models.mtp import MTPNet, decode
 from lonplan.predictors.mixture import TrajectoryMixture
 from lonplan.raster import StaticMapRaster, render_scene
@@ -35,7 +37,12 @@ SHIPPED_MTP = "mtp_lite.pt"
 
 @dataclass(frozen=True, eq=False)
 class LoadedMTP:
-    """An MTP network ready for inference, with what it was trained with."""
+    """An MTP network ready for inference, with what it was trained with.
+
+    ``net`` is the checkpoint's network (eval mode); ``inference_net`` the same function with
+    its batch norms folded into the convolutions (:func:`fuse_batch_norms`), which the
+    predictions run.
+    """
 
     net: MTPNet
     config: MTPConfig
@@ -43,6 +50,7 @@ class LoadedMTP:
     raster: RasterConfig
     card: dict[str, Any]
     source: str
+    inference_net: nn.Module
 
 
 def shipped_mtp_path() -> Path:
@@ -77,6 +85,7 @@ def _load(path: Path) -> LoadedMTP:
         raster=RASTER_PRESETS[config.raster],
         card=dict(payload.get("extra", {}).get("card", {})),
         source=str(path),
+        inference_net=fuse_batch_norms(net),
     )
 
 
@@ -121,7 +130,7 @@ def predict_mtp_all(
         for lo in range(0, len(actor_ids), batch_size):
             x = torch.from_numpy(images[lo : lo + batch_size]).permute(0, 3, 1, 2).float() / 255.0
             f = torch.from_numpy(feats[lo : lo + batch_size])
-            raw, logits = model.net(x.contiguous(memory_format=torch.channels_last), f)
+            raw, logits = model.inference_net(x.contiguous(memory_format=torch.channels_last), f)
             mean, sigma, rho = decode(raw, cfg)
             means.append(mean.double().numpy())
             sigmas.append(sigma.double().numpy())

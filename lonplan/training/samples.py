@@ -54,7 +54,7 @@ from lonplan.io.atomic import atomic_path, write_text_atomic
 from lonplan.io.av2_scenario import scenario_files
 from lonplan.labels import occupancy_labels_multi
 from lonplan.paths import candidate_paths
-from lonplan.raster import StaticMapRaster, pack_mask, path_mask, render_scene
+from lonplan.raster import StaticMapRaster, pack_mask, path_masks, render_scene
 from lonplan.scene import ActorKind, Scene
 
 SAMPLES_MANIFEST = "samples.json"
@@ -219,9 +219,7 @@ def scene_samples(scene: Scene, config: SampleConfig) -> dict[str, np.ndarray]:
             frames["frame_t_index"].append(t)
             frames["frame_speed_mps"].append(track.speed_mps[t])
             samples["sample_frame"] += [frame] * len(keep)
-            samples["masks"] += [
-                pack_mask(path_mask(p, scene, track.track_id, t, rcfg)) for p in keep
-            ]
+            samples["masks"] += list(pack_mask(path_masks(keep, scene, track.track_id, t, rcfg)))
             samples["path_features"].append(path_features(scene, track.track_id, t, keep))
             samples["labels"].append(labels[informative])
     h, w = rcfg.size_px, rcfg.size_px

@@ -43,6 +43,29 @@ def test_features_change_the_output_through_the_fusion():
     assert not torch.allclose(a, b)
 
 
+@pytest.mark.parametrize("loader", ["lon", "mtp"])
+def test_inference_net_is_the_checkpoint_net_with_batch_norms_folded(loader):
+    if loader == "lon":
+        model = load_model()
+    else:
+        from lonplan.models.mtp_inference import load_mtp
+
+        model = load_mtp()
+    kinds = {type(m) for m in model.inference_net.modules()}
+    assert torch.nn.BatchNorm2d not in kinds
+    assert torch.nn.BatchNorm2d in {type(m) for m in model.net.modules()}  # left as loaded
+    torch.manual_seed(0)
+    x = torch.rand(8, 3, 120, 120).contiguous(memory_format=torch.channels_last)
+    f = torch.randn(8, model.net.num_features)
+    with torch.inference_mode():
+        want, got = model.net(x, f), model.inference_net(x, f)
+    if not isinstance(want, tuple):  # MTP gives (trajectories, mode logits)
+        want, got = (want,), (got,)
+    for a, b in zip(want, got, strict=True):
+        assert b.shape == a.shape
+        assert float((a - b).abs().max()) < 1e-4 * max(1.0, float(a.abs().max()))
+
+
 def test_masked_bce_ignores_unknown_cells_and_weights_samples():
     logits = torch.tensor([[[2.0, -1.0, 5.0]]])
     labels = torch.tensor([[[1, 0, -1]]])

@@ -137,7 +137,7 @@ def test_mtp_output_is_rotated_into_the_world(tiny_mtp, monkeypatch):
         raw[..., 3] = 3.0  # sigma_y > sigma_x in the actor frame
         return raw, torch.tensor([[0.0, math.log(3.0), 0.0]]).expand(len(raster), -1)
 
-    monkeypatch.setattr(model.net, "forward", fake_forward)
+    monkeypatch.setattr(model.inference_net, "forward", fake_forward)
     mix = predict_mtp_all(scene, 20, model, horizon_s=3.0)["a"]
     np.testing.assert_allclose(mix.mean_m[:, -1], [[5.0, 16.0 + 10.0]] * 3, atol=1e-6)
     np.testing.assert_allclose(mix.mode_prob, [0.2, 0.6, 0.2], atol=1e-9)
