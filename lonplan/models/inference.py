@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from lonplan.config import PATHS_PAPER, RASTER_PRESETS, ModelConfig, PathConfig, RasterConfig
 from lonplan.errors import CheckpointError, ConfigError, SceneWarning
@@ -32,7 +31,7 @@ from lonplan.models.lon import LaneOccupancyNet
 from lonplan.models.mobilenet import fuse_batch_norms
 from lonplan.paths import LanePath, candidate_paths
 from lonplan.predictors.path_occupancy import ActorState, PathOccupancy, actor_state
-from lonplan.raster import StaticMapRaster, composite_path, path_masks, render_scene
+from lonplan.raster import StaticMapRaster, composite_path, pack_mask, path_masks, render_scene
 from lonplan.scene import ActorKind, Scene
 
 SHIPPED_MODEL = "lon_lite.pt"
@@ -54,7 +53,7 @@ class LoadedModel:
     raster: RasterConfig
     card: dict[str, Any]
     source: str
-    inference_net: nn.Module
+    inference_net: LaneOccupancyNet
 
     @property
     def horizons_s(self) -> tuple[float, ...]:
@@ -128,10 +127,14 @@ def predict_all(
             tid for tid, tr in scene.tracks.items() if tr.kind in SERVED_KINDS and tr.valid[t]
         ]
     static = StaticMapRaster(scene.map, model.raster)
-    # Per actor: its paths' rasters (P,H,W,3) uint8 and [actor, path] features (P,F).
+    # Per actor: its distinct path rasters (U,H,W,3) uint8 (paths that part beyond the
+    # raster's view paint the same one), each path's raster index, its [actor, path]
+    # features (P,F).
     images: list[np.ndarray] = []
+    raster_of: list[np.ndarray] = []
     feats: list[np.ndarray] = []
     all_paths: dict[str, list[LanePath]] = {}
+    num_rasters = 0
     for actor_id in actor_ids:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", SceneWarning)
@@ -140,15 +143,24 @@ def predict_all(
             continue
         all_paths[actor_id] = paths
         base = render_scene(scene, actor_id, t, model.raster, static=static)
-        images.append(composite_path(base, path_masks(paths, scene, actor_id, t, model.raster)))
+        masks = path_masks(paths, scene, actor_id, t, model.raster)
+        distinct: dict[bytes, int] = {}  # a mask's bits -> its raster's index
+        inverse = [distinct.setdefault(bits.tobytes(), len(distinct)) for bits in pack_mask(masks)]
+        first = np.unique(inverse, return_index=True)[1]
+        images.append(composite_path(base, masks[first]))
+        raster_of.append(num_rasters + np.asarray(inverse, dtype=np.int64))
+        num_rasters += len(first)
         a = model.normalizer.actor(actor_features(scene, actor_id, t))
         pf = model.normalizer.path(path_features(scene, actor_id, t, paths))
         feats.append(np.concatenate([np.broadcast_to(a, (len(paths), len(a))), pf], axis=1))
     if not images:
         return {}
     image_all, feat_all = np.concatenate(images), np.concatenate(feats)
+    index_all = torch.from_numpy(np.concatenate(raster_of))
+    net = model.inference_net
     probs = []
     with torch.inference_mode():
+        encoded = []
         for lo in range(0, len(image_all), batch_size):
             x = (
                 torch.from_numpy(image_all[lo : lo + batch_size])
@@ -156,8 +168,11 @@ def predict_all(
                 .float()
                 .div_(255.0)
             )
+            encoded.append(net.encode(x.contiguous(memory_format=torch.channels_last)))
+        scene_features = torch.cat(encoded)
+        for lo in range(0, len(feat_all), batch_size):
             f = torch.from_numpy(feat_all[lo : lo + batch_size])
-            logits = model.inference_net(x.contiguous(memory_format=torch.channels_last), f)
+            logits = net.head_logits(scene_features[index_all[lo : lo + batch_size]], f)
             probs.append(torch.sigmoid(logits).double().numpy())
     p_all = np.concatenate(probs)  # (sum P, R, K)
     out: dict[str, PathOccupancy] = {}

@@ -64,7 +64,18 @@ class LaneOccupancyNet(nn.Module):
 
     def forward(self, raster: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         """Logits (B, R, K) from rasters (B, 3, H, W) in [0, 1] and features (B, F)."""
-        scene = self.backbone(raster)
+        return self.head_logits(self.encode(raster), features)
+
+    def encode(self, raster: torch.Tensor) -> torch.Tensor:
+        """Scene features (B, C, h, w) of rasters (B, 3, H, W): the backbone alone.
+
+        Most of the network's work. Paths whose rasters are equal (they part beyond its
+        view) share one encoding in inference; see :meth:`head_logits`.
+        """
+        return self.backbone(raster)
+
+    def head_logits(self, scene: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """Logits (B, R, K) from scene features (B, C, h, w) (:meth:`encode`) and (B, F)."""
         projected = self.project(features).view(-1, *self.scene_shape)
         x = self.head(scene + self.fuse(projected))
         x = x.mean(dim=(2, 3)) if self.config.global_pool else x.flatten(1)

@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import copy
 import itertools
+from typing import TypeVar
 
 import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
 def make_divisible(channels: float, divisor: int = 8) -> int:
@@ -82,7 +85,7 @@ def init_weights(module: nn.Module) -> None:
             nn.init.zeros_(m.bias)
 
 
-def fuse_batch_norms(net: nn.Module) -> nn.Module:
+def fuse_batch_norms(net: ModuleT) -> ModuleT:
     """An eval-mode copy of ``net`` with each Conv2d -> BatchNorm2d pair folded into the conv.
 
     In eval mode a batch norm is a per-channel affine map, so folding it into the preceding

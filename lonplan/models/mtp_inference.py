@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from lonplan.config import RASTER_PRESETS, MTPConfig, RasterConfig
 from lonplan.errors import CheckpointError, ConfigError
@@ -50,7 +49,7 @@ class LoadedMTP:
     raster: RasterConfig
     card: dict[str, Any]
     source: str
-    inference_net: nn.Module
+    inference_net: MTPNet
 
 
 def shipped_mtp_path() -> Path:

@@ -66,6 +66,39 @@ def test_inference_net_is_the_checkpoint_net_with_batch_norms_folded(loader):
         assert float((a - b).abs().max()) < 1e-4 * max(1.0, float(a.abs().max()))
 
 
+def test_predict_all_is_one_plain_forward_per_path_on_a_real_scene():
+    """predict_all folds batch norms, encodes each distinct raster once and batches: the
+    same probabilities as the checkpoint net run on each path's own raster."""
+    from lonplan.features import actor_features, path_features
+    from lonplan.models.inference import _occupancy, predict_all
+    from lonplan.paths import candidate_paths
+    from lonplan.pipeline import AV2_T_INDEX, bundled_scene
+    from lonplan.predictors.path_occupancy import actor_state
+    from lonplan.raster import composite_path, path_mask, render_scene
+
+    model, scene, t = load_model(), bundled_scene(), AV2_T_INDEX
+    got = predict_all(scene, t, model, batch_size=16)  # several batches
+    shared = 0
+    for actor_id, occ in got.items():
+        paths = candidate_paths(scene, actor_id, t)
+        base = render_scene(scene, actor_id, t, model.raster)
+        a = model.normalizer.actor(actor_features(scene, actor_id, t))
+        pf = model.normalizer.path(path_features(scene, actor_id, t, paths))
+        rasters = [
+            composite_path(base, path_mask(p, scene, actor_id, t, model.raster)) for p in paths
+        ]
+        shared += len(rasters) - len({r.tobytes() for r in rasters})
+        with torch.inference_mode():
+            x = torch.from_numpy(np.stack(rasters)).permute(0, 3, 1, 2).float() / 255.0
+            f = torch.from_numpy(np.concatenate([np.tile(a, (len(paths), 1)), pf], axis=1))
+            p = torch.sigmoid(model.net(x, f)).double().numpy()
+        want = _occupancy(
+            actor_id, t, 9.0, paths, p, model.horizons_s, 2, actor_state(scene, actor_id, t)
+        )
+        np.testing.assert_allclose(occ.p_by_horizon, want.p_by_horizon, atol=1e-5)
+    assert shared > 0  # some paths part beyond the raster's view and share an encoding
+
+
 def test_masked_bce_ignores_unknown_cells_and_weights_samples():
     logits = torch.tensor([[[2.0, -1.0, 5.0]]])
     labels = torch.tensor([[[1, 0, -1]]])
