@@ -173,32 +173,40 @@ def _curvature_at(path: LanePath, s_query_m: FloatArray) -> FloatArray:
 
 
 def _path_relative_state(
-    path: LanePath, track: Track, steps: npt.NDArray[np.int64]
+    paths: list[LanePath], track: Track, steps: npt.NDArray[np.int64]
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Lateral offset, heading error, v_lon, v_lat (each (len(steps),)) relative to the path."""
-    c = path.centerline_m
-    # Extend the centerline 50 m backwards along its first tangent, for past positions.
-    d0 = c[min(1, len(c) - 1)] - c[0]
-    norm = np.linalg.norm(d0)
-    t0 = d0 / norm if norm > 1e-9 else np.array([1.0, 0.0])
-    line = shapely.linestrings(np.vstack([c[0] - 50.0 * t0, c]))
-    points = shapely.points(track.xy_m[steps])
-    s_proj = shapely.line_locate_point(line, points) - 50.0
-    ahead = shapely.get_coordinates(shapely.line_interpolate_point(line, s_proj + 50.0 + 0.5))
-    behind = shapely.get_coordinates(
-        shapely.line_interpolate_point(line, np.maximum(s_proj + 50.0 - 0.5, 0.0))
-    )
-    tangent = ahead - behind
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-    foot = shapely.get_coordinates(shapely.line_interpolate_point(line, s_proj + 50.0))
-    rel = track.xy_m[steps] - foot
-    lateral = np.einsum("ij,ij->i", rel, normal)
-    path_heading = np.arctan2(tangent[:, 1], tangent[:, 0])
+    """Lateral offset, heading error, v_lon, v_lat (each (P, len(steps))) relative to each path.
+
+    All paths at once: shapely's operations broadcast the (P,1) lines against the (S,)
+    positions.
+    """
+    lines = []
+    for path in paths:
+        c = path.centerline_m
+        # Extend the centerline 50 m backwards along its first tangent, for past positions.
+        d0 = c[min(1, len(c) - 1)] - c[0]
+        norm = np.linalg.norm(d0)
+        t0 = d0 / norm if norm > 1e-9 else np.array([1.0, 0.0])
+        lines.append(shapely.linestrings(np.vstack([c[0] - 50.0 * t0, c])))
+    line = np.asarray(lines, dtype=object)[:, None]  # (P,1)
+    xy = track.xy_m[steps]  # (S,2)
+    s_proj = shapely.line_locate_point(line, shapely.points(xy)[None, :]) - 50.0  # (P,S)
+
+    def at(s_m: FloatArray) -> FloatArray:
+        return shapely.get_coordinates(shapely.line_interpolate_point(line, s_m)).reshape(
+            *s_m.shape, 2
+        )
+
+    tangent = at(s_proj + 50.0 + 0.5) - at(np.maximum(s_proj + 50.0 - 0.5, 0.0))
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-9)
+    normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
+    rel = xy - at(s_proj + 50.0)
+    lateral = np.einsum("psj,psj->ps", rel, normal)
+    path_heading = np.arctan2(tangent[..., 1], tangent[..., 0])
     heading_err = wrap_angle(track.heading_rad[steps] - path_heading)
     vel = track.velocity_mps[steps]
-    v_lon = np.einsum("ij,ij->i", vel, tangent)
-    v_lat = np.einsum("ij,ij->i", vel, normal)
+    v_lon = np.einsum("sj,psj->ps", vel, tangent)
+    v_lat = np.einsum("sj,psj->ps", vel, normal)
     return lateral, heading_err, v_lon, v_lat
 
 
@@ -230,18 +238,19 @@ def path_features(scene: Scene, actor_id: str, t_index: int, paths: list[LanePat
     steps = _history_steps(scene, track, t)
     rows = []
     stations = np.asarray(CURVATURE_STATIONS_M)
-    for path in paths:
+    relative = np.stack(_path_relative_state(paths, track, steps), axis=-1)  # (P,S,4)
+    elapsed = max(scene.timestamps_s[steps[0]] - scene.timestamps_s[steps[1]], 1e-3)
+    for path, rel in zip(paths, relative, strict=True):
         kappa = _curvature_at(path, stations)
         kappa_all = _curvature_at(path, np.arange(0.0, path.length_m, 2.0))
         n_inter, d_inter, n_branch, d_branch = _topology(scene.map, path)
         first = scene.map.lanes[path.lane_ids[0]]
         width = float(np.interp(path.start_s_m, first.stations_s_m, first.width_m))
         limit = first.speed_limit_mps
-        lat, herr, vlon, vlat = _path_relative_state(path, track, steps)
-        elapsed = max(scene.timestamps_s[steps[0]] - scene.timestamps_s[steps[1]], 1e-3)
+        vlon, vlat = rel[:, 2], rel[:, 3]
         a_lon = (vlon[0] - vlon[1]) / elapsed if steps[1] != steps[0] else 0.0
         a_lat = (vlat[0] - vlat[1]) / elapsed if steps[1] != steps[0] else 0.0
-        history = np.stack([lat, herr, vlon, vlat], axis=1).reshape(-1)  # (offset, quantity)
+        history = rel.reshape(-1)  # (offset, quantity): lateral, heading error, v_lon, v_lat
         rows.append(
             np.concatenate(
                 [

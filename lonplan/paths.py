@@ -244,56 +244,76 @@ def _roll_out(
 def _build_paths(
     lane_map: LaneMap, sequences: list[tuple[_Start, tuple[int, ...]]], config: PathConfig
 ) -> list[LanePath]:
-    k_cells = config.num_cells
-    n = config.vertices_per_cell_side
-    key_of: dict[tuple[int, tuple[int, ...]], int] = {}
-    paths = []
+    if not sequences:
+        return []
+    cell = np.arange(config.num_cells)
+    # Cell edges: n stations per cell side (before clamping to each path's end).
+    s_cell_full = (cell[:, None] + np.linspace(0.0, 1.0, config.vertices_per_cell_side)) * (
+        config.cell_length_m
+    )
+    key_of: dict[tuple[int, tuple[int, int], tuple[int, ...]], int] = {}
+    pieces, vertices, valid, keys = [], [], [], []
     for start, seq in sequences:
         s, center, left, right, lane_index = _concatenate(
             lane_map, start, seq, config.path_length_m
         )
         length = float(s[-1])
-        # Cell edges: n stations per cell side, clamped to the path's end.
-        frac = np.linspace(0.0, 1.0, n)
-        s_cell = (np.arange(k_cells)[:, None] + frac[None, :]) * config.cell_length_m
-        s_cell = np.minimum(s_cell, length)
+        s_cell = np.minimum(s_cell_full, length)
         lft = np.stack([np.interp(s_cell, s, left[:, d]) for d in (0, 1)], axis=-1)
         rgt = np.stack([np.interp(s_cell, s, right[:, d]) for d in (0, 1)], axis=-1)
-        vertices = np.concatenate([lft, rgt[:, ::-1]], axis=1)  # (K, 2n, 2)
-        valid = (np.arange(k_cells) + 0.5) * config.cell_length_m <= length + 1e-9
-        polygons = np.full(k_cells, shapely.Polygon(), dtype=object)
-        polygons[valid] = shapely.polygons(vertices[valid])
-        bad = valid & ~shapely.is_valid(polygons)
-        if bad.any():
-            polygons[bad] = shapely.make_valid(polygons[bad])
+        vertices.append(np.concatenate([lft, rgt[:, ::-1]], axis=1))  # (K, V, 2)
+        valid.append((cell + 0.5) * config.cell_length_m <= length + 1e-9)
         # Cell identity = start + lane sequence up to the lane holding the cell's end.
-        end_station = np.searchsorted(
-            s, np.minimum((np.arange(k_cells) + 1) * config.cell_length_m, length)
-        )
-        end_lane = lane_index[np.minimum(end_station, len(s) - 1)]
-        keys = np.empty(k_cells, dtype=np.int64)
-        for k in range(k_cells):
-            ident = (k, (start.lane, round(start.s_m * 1000)), *seq[: end_lane[k] + 1])
-            keys[k] = key_of.setdefault(ident, len(key_of))  # type: ignore[arg-type]
-        paths.append(
-            LanePath(
-                lane_ids=tuple(lane_map.lane_ids[i] for i in seq),
-                start_s_m=start.s_m,
-                stations_s_m=s,
-                centerline_m=center,
-                left_boundary_m=left,
-                right_boundary_m=right,
-                station_lane_index=lane_index,
-                cell_vertices_m=vertices,
-                cell_polygons=polygons,
-                cell_valid=valid,
-                cell_keys=keys,
-                length_m=length,
-                cell_length_m=config.cell_length_m,
-                station_speed_limit_mps=_speed_limits(lane_map, seq, lane_index),
+        end_station = np.searchsorted(s, np.minimum((cell + 1) * config.cell_length_m, length))
+        end_lane = lane_index[np.minimum(end_station, len(s) - 1)].tolist()
+        origin = (start.lane, round(start.s_m * 1000))
+        prefixes = [seq[: j + 1] for j in range(len(seq))]
+        keys.append(
+            np.array(
+                [
+                    key_of.setdefault((k, origin, prefixes[j]), len(key_of))
+                    for k, j in enumerate(end_lane)
+                ],
+                dtype=np.int64,
             )
         )
-    return paths
+        pieces.append((s, center, left, right, lane_index, length))
+    polygons = _cell_polygons(np.stack(vertices), np.stack(valid))
+    return [
+        LanePath(
+            lane_ids=tuple(lane_map.lane_ids[i] for i in seq),
+            start_s_m=start.s_m,
+            stations_s_m=s,
+            centerline_m=center,
+            left_boundary_m=left,
+            right_boundary_m=right,
+            station_lane_index=lane_index,
+            cell_vertices_m=vertices[i],
+            cell_polygons=polygons[i],
+            cell_valid=valid[i],
+            cell_keys=keys[i],
+            length_m=length,
+            cell_length_m=config.cell_length_m,
+            station_speed_limit_mps=_speed_limits(lane_map, seq, lane_index),
+        )
+        for i, ((start, seq), (s, center, left, right, lane_index, length)) in enumerate(
+            zip(sequences, pieces, strict=True)
+        )
+    ]
+
+
+def _cell_polygons(vertices: FloatArray, valid: npt.NDArray[np.bool_]) -> npt.NDArray[np.object_]:
+    """(P,K) cell polygons of all paths at once from (P,K,V,2) vertices; empty where invalid.
+
+    A cell that self-intersects (a tight curve's inner boundary folding over) is made valid.
+    """
+    polygons = np.full(valid.shape, shapely.Polygon(), dtype=object)
+    made = shapely.polygons(vertices[valid])
+    bad = ~shapely.is_valid(made)
+    if bad.any():
+        made[bad] = shapely.make_valid(made[bad])
+    polygons[valid] = made
+    return polygons
 
 
 def _speed_limits(lane_map: LaneMap, seq: tuple[int, ...], lane_index: IntArray) -> FloatArray:
