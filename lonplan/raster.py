@@ -770,7 +770,7 @@ def fill_polygons_exact(
     groups: IntArray | None = None,
     num_groups: int = 1,
 ) -> BoolArray:
-    """(H,W) True at the pixels whose centre lies inside any of the polygons.
+    """(H,W) True at the pixels whose centre lies inside any of the polygons ((G,H,W) by group).
 
     A vectorized scanline fill (even-odd within a ring, union over rings), half-open like
     the top-left rule (a centre on a left or top edge is inside, on a right or bottom edge
@@ -805,12 +805,12 @@ def fill_polygons_exact(
     ok &= c1 > c0
     stride = w + 1
     size = h * stride
-    rows = np.broadcast_to(np.arange(h), ok.shape) * stride
+    row_start = np.broadcast_to(np.arange(h), ok.shape) * stride  # flat index of (row, 0)
     if groups is not None:  # each group's runs in its own (H, W + 1) block
-        rows = rows + (np.asarray(groups, np.int64) * size)[:, None, None]
-    rows = rows[ok]
-    diff = np.bincount(rows + c0[ok], minlength=g * size) - np.bincount(
-        rows + c1[ok], minlength=g * size
+        row_start = row_start + (np.asarray(groups, np.int64) * size)[:, None, None]
+    row_start = row_start[ok]
+    diff = np.bincount(row_start + c0[ok], minlength=g * size) - np.bincount(
+        row_start + c1[ok], minlength=g * size
     )
     filled = np.cumsum(diff.reshape(g, h, stride)[:, :, :w], axis=2) > 0
     return filled[0] if groups is None else filled

@@ -6,6 +6,11 @@ the probability that the actor occupies it at some time within the horizon. Shar
 them (the paper's post-processing, section IV-B). Inference runs under
 ``torch.inference_mode`` in eval mode, so it is deterministic.
 
+Two savings that leave the function unchanged (checked against one plain forward per
+path): the network runs with its batch norms folded into the convolutions, and an actor's
+paths that part beyond the raster's view (50 m ahead) paint the same raster, which the
+backbone encodes once; their path features, and so their outputs, still differ.
+
 Shapes: P paths, K cells, R horizons, A actors.
 """
 
@@ -117,7 +122,8 @@ def predict_all(
     """Predict every served actor (vehicles, buses, motorcyclists valid at ``t_index``) at once.
 
     Actors with no candidate path are left out (they are served by the UKF downstream).
-    ``actor_ids`` restricts the set (each must be valid at ``t_index``).
+    ``actor_ids`` restricts the set (each must be valid at ``t_index``); ``batch_size`` is
+    the rasters (and then the paths) per forward pass.
     """
     model = model or load_model()
     r = _horizon_index(model, horizon_s)
