@@ -109,6 +109,7 @@ def _aggregate_table(predictor: str, agg: dict[str, Any]) -> str:
         "near_misses_per_km",
         "min_ttc_s_median",
         "near_misses_lanes_per_km",
+        "near_misses_both_per_km",
         "progress_m_mean",
         "comfort_step_share",
         "drivable_violation_step_share",

@@ -12,6 +12,9 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
   (nuPlan's actor model); ``near_misses_lanes`` / ``near_miss_lanes_events`` /
   ``near_miss_lanes_steps`` / ``min_ttc_lanes_s`` are the same with the actors along their
   route lanes too (a turning car follows its turn, instead of a tangent through the SDV);
+  derived from the two event lists, not stored: :func:`near_misses_both`, the
+  constant-velocity events that the lane model confirms (the same actor within 1 s), the
+  near misses that do not hang on the actor model;
 - ``comfort_step_share``: share of steps within every nuPlan comfort bound
   (:mod:`lonplan.sim.comfort`), ``comfortable``: all of them; ``comfort_within``: share per
   channel;
@@ -42,7 +45,7 @@ sums).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,6 +129,8 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "near_misses_lanes",
     "near_misses_lanes_per_km",
     "min_ttc_lanes_s_median",
+    "near_misses_both",
+    "near_misses_both_per_km",
     "unsafe_handovers",
     "progress_m_mean",
     "comfort_step_share",
@@ -146,6 +151,39 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "episode_cpu_s_mean",
 )
 """Keys of a run's aggregate."""
+
+
+CONFIRM_WINDOW_S = 1.0
+"""How close in time a lane-model event must be to confirm a constant-velocity one."""
+
+
+def near_misses_both(result: Mapping[str, Any], window_s: float = CONFIRM_WINDOW_S) -> int:
+    """An episode result's constant-velocity near misses that the lane model confirms.
+
+    A constant-velocity event counts when the lane-following TTC has an event with the same
+    actor within ``window_s`` of it. Such a near miss is there whichever way the actor is
+    read; one the lane model does not see is, typically, a turning or curving actor whose
+    heading points at the SDV while its lanes pass clear of it.
+    """
+    lane_times: dict[str, list[float]] = {}
+    for event in result["near_miss_lanes_events"]:
+        lane_times.setdefault(str(event["actor_id"]), []).append(float(event["time_s"]))
+    return sum(
+        any(
+            abs(t - float(event["time_s"])) <= window_s + 1e-9
+            for t in lane_times.get(str(event["actor_id"]), ())
+        )
+        for event in result["near_miss_events"]
+    )
+
+
+DERIVED: dict[str, Callable[[Mapping[str, Any]], float]] = {"near_misses_both": near_misses_both}
+"""Per-episode values computed from a result's stored keys (name -> function of the result)."""
+
+
+def episode_value(result: Mapping[str, Any], key: str) -> float:
+    """An episode result's value of ``key``: stored, or derived (:data:`DERIVED`)."""
+    return float(DERIVED[key](result) if key in DERIVED else result[key])
 
 
 def _r(x: float, nd: int = 4) -> float | None:
@@ -232,7 +270,7 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     steps = sum(int(e["steps"]) for e in episodes)
 
     def total(key: str) -> int:
-        return sum(int(e[key]) for e in episodes)
+        return sum(int(episode_value(e, key)) for e in episodes)
 
     def per_km(key: str) -> float | None:
         return _r(total(key) / km) if km > 0 else None
@@ -260,6 +298,8 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "near_misses_lanes": total("near_misses_lanes"),
         "near_misses_lanes_per_km": per_km("near_misses_lanes"),
         "min_ttc_lanes_s_median": _r(float(np.median(ttc_lanes))) if n else None,
+        "near_misses_both": total("near_misses_both"),
+        "near_misses_both_per_km": per_km("near_misses_both"),
         "unsafe_handovers": sum(not e["handover_safe"] for e in episodes),
         "progress_m_mean": _r(float(np.mean([e["progress_m"] for e in episodes])), 3)
         if n
@@ -308,7 +348,7 @@ class CompareMetric:
 
     Attributes:
         name: column name.
-        numerator: episode key summed (or averaged).
+        numerator: episode key summed (or averaged), stored or in :data:`DERIVED`.
         denominator: episode key of the ratio's denominator (None: a mean over episodes).
         better: ``"lower"`` or ``"higher"``.
     """
@@ -325,6 +365,7 @@ COMPARE_METRICS: tuple[CompareMetric, ...] = (
     CompareMetric("near misses/km", "near_misses", "distance_km", "lower"),
     CompareMetric("min TTC (s)", "min_ttc_s", None, "higher"),
     CompareMetric("near misses/km, lanes", "near_misses_lanes", "distance_km", "lower"),
+    CompareMetric("near misses/km, both models", "near_misses_both", "distance_km", "lower"),
     CompareMetric("progress (m)", "progress_m", None, "higher"),
     CompareMetric("comfort steps", "comfort_step_share", None, "higher"),
     CompareMetric("off-road steps", "drivable_violation_steps", "steps", "lower"),
@@ -435,7 +476,10 @@ def compare(
     common = sorted(set.intersection(*(set(v) for v in by_id.values())))
     out: dict[str, Any] = {"baseline": base, "episodes": common, "metrics": {}}
     for metric in COMPARE_METRICS:
-        num = {n: np.array([float(by_id[n][i][metric.numerator]) for i in common]) for n in names}
+        num = {
+            n: np.array([episode_value(by_id[n][i], metric.numerator) for i in common])
+            for n in names
+        }
         den = None
         if metric.denominator is not None:
             den = {

@@ -8,6 +8,7 @@ from lonplan.sim.metrics import (
     aggregate,
     compare,
     compare_table,
+    near_misses_both,
     paired_bootstrap,
 )
 
@@ -17,6 +18,7 @@ def _episode(i, collisions, km, progress, ttc=3.0, handover_safe=True):
         "episode_id": f"e{i}", "steps": 201, "at_fault_collisions": collisions,
         "collisions": collisions, "distance_km": km, "progress_m": progress, "near_misses": 0,
         "near_miss_steps": 0, "min_ttc_s": ttc, "near_misses_lanes": int(ttc < 1.5),
+        "near_miss_events": [], "near_miss_lanes_events": [],
         "near_miss_lanes_steps": int(ttc < 1.5), "min_ttc_lanes_s": ttc,
         "comfort_step_share": 1.0, "comfortable": True,
         "drivable_violation_steps": 0, "red_lights": i % 2,
@@ -43,6 +45,27 @@ def test_aggregate_pools_over_episodes():
     assert agg["fallback_rate"] == 0.01 and agg["solve_time_s_p50"] == pytest.approx(0.0015)
     assert agg["unsafe_handovers"] == 1
     assert agg["red_lights"] == 1 and agg["red_lights_per_km"] == pytest.approx(2.0)
+
+
+def _events(*pairs):
+    return [{"actor_id": a, "time_s": t} for a, t in pairs]
+
+
+def test_near_misses_both_are_the_constant_velocity_events_the_lane_model_confirms():
+    e = _episode(0, 0, 0.5, 100.0)
+    # "7": confirmed 0.8 s later; "9": the lane event is another actor's; "12": 1.5 s apart.
+    e["near_miss_events"] = _events(("7", 3.0), ("9", 4.0), ("12", 10.0), ("7", 15.0))
+    e["near_miss_lanes_events"] = _events(("7", 3.8), ("3", 4.0), ("12", 11.5), ("7", 16.0))
+    e["near_misses"], e["near_misses_lanes"] = 4, 4
+    assert near_misses_both(e) == 2  # ("7", 3.0) and ("7", 15.0)
+    assert near_misses_both(e, window_s=2.0) == 3
+    agg = aggregate([e, _episode(1, 0, 0.5, 100.0)])
+    assert agg["near_misses_both"] == 2 and agg["near_misses_both_per_km"] == pytest.approx(2.0)
+    other = _episode(0, 0, 0.5, 100.0)
+    result = compare({"lon": [e], "cv": [other]}, baseline="cv", num_resamples=50)
+    col = result["metrics"]["near misses/km, both models"]
+    assert col["values"]["lon"]["value"] == pytest.approx(4.0)
+    assert col["differences"]["lon"]["value"] == pytest.approx(4.0)
 
 
 def test_compare_pairs_common_episodes_and_prints_a_table():
