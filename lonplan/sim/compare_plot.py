@@ -1,8 +1,9 @@
 """The figure of a closed-loop comparison (:func:`lonplan.sim.metrics.compare`'s result).
 
 Top row, the trade-off the planner's goals are about: each predictor's mean progress
-against its near misses per km, by the constant-velocity count (left) and with the actors
-along their lanes (right), with 95 % bootstrap intervals as error bars. Bottom row, the
+against its near misses per km, by the constant-velocity count (left), with the actors
+along their lanes (middle) and the events both models see (right), with 95 % bootstrap
+intervals as error bars. Bottom row, the
 paired differences to the baseline predictor, one panel per metric, each with its interval
 and zero marked: an interval clear of zero is a difference the episodes resolve.
 
@@ -26,7 +27,12 @@ from lonplan.errors import DataFormatError
 from lonplan.io.atomic import write_png_atomic
 
 PROGRESS = "progress (m)"
-NEAR_MISSES = ("near misses/km", "near misses/km, lanes")
+NEAR_MISSES = {
+    "near misses/km": "constant-velocity TTC",
+    "near misses/km, lanes": "TTC along lanes",
+    "near misses/km, both models": "seen by both TTC models",
+}
+"""Metrics of the top row, with their panel titles."""
 DIFFERENCES = (
     "at-fault coll./ep",
     "near misses/km",
@@ -85,7 +91,7 @@ def plot_comparison(result: Mapping[str, Any]) -> Figure:
     fig = Figure(figsize=(2.4 * len(DIFFERENCES), 8.0), layout="constrained")
     FigureCanvasAgg(fig)
     top, bottom = np.asarray(fig.subfigures(2, 1, height_ratios=(1.15, 1.0))).ravel()
-    for ax, column in zip(top.subplots(1, 2), NEAR_MISSES, strict=True):
+    for ax, column in zip(top.subplots(1, len(NEAR_MISSES)), NEAR_MISSES, strict=True):
         _trade_off(ax, metrics, names, base, column)
     axes = bottom.subplots(1, len(DIFFERENCES), sharey=True)
     for ax, column in zip(axes, DIFFERENCES, strict=True):
@@ -119,9 +125,9 @@ def _trade_off(
             color=COLORS.get(_kind(name), "black"),
             label=_label(name) + (" (baseline)" if name == base else ""),
         )
-    ax.set_xlabel("mean progress along the route per episode (m), higher is better")
+    ax.set_xlabel("mean progress per episode (m), higher is better")
     ax.set_ylabel(f"{column}, lower is better")
-    ax.set_title("constant-velocity TTC" if column == NEAR_MISSES[0] else "TTC along lanes")
+    ax.set_title(NEAR_MISSES[column])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
 

@@ -138,7 +138,12 @@ def test_cli_passes_unregulated_junctions_on(monkeypatch, tmp_path):
 
 def test_comparison_figure_draws_every_predictor(tmp_path):
     from lonplan.errors import DataFormatError
-    from lonplan.sim.compare_plot import DIFFERENCES, plot_comparison, save_comparison_figure
+    from lonplan.sim.compare_plot import (
+        DIFFERENCES,
+        NEAR_MISSES,
+        plot_comparison,
+        save_comparison_figure,
+    )
 
     runs = {
         "lon": [_episode(i, 0, 0.2, 200.0 + i) for i in range(6)],
@@ -148,11 +153,12 @@ def test_comparison_figure_draws_every_predictor(tmp_path):
     result = compare(runs, baseline="lon", num_resamples=200)
     fig = plot_comparison(result)
     axes = fig.get_axes()
-    assert len(axes) == 2 + len(DIFFERENCES)
+    assert len(axes) == len(NEAR_MISSES) + len(DIFFERENCES)
+    assert [ax.get_title() for ax in axes[:3]] == list(NEAR_MISSES.values())
     legend = [t.get_text() for t in axes[0].get_legend().get_texts()]
     assert legend == ["LON (baseline)", "CV", "UKF"]
     # The differences are drawn against LON: one row per other predictor, zero marked.
-    coll = axes[2]
+    coll = axes[len(NEAR_MISSES)]
     assert [t.get_text() for t in coll.get_yticklabels()] == ["CV", "UKF"]
     d_cv = result["metrics"]["at-fault coll./ep"]["differences"]["cv"]["value"]
     assert coll.lines[0].get_xdata()[0] == pytest.approx(d_cv)
