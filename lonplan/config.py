@@ -27,7 +27,7 @@ class PathConfig:
         num_cells: cells per path, K (paper: 40).
         cell_length_m: arc length of one cell along the path's centerline (paper: 4.8 m).
         max_heading_diff_rad: a start lane whose direction at the actor's projection differs
-            from the actor's heading by more than this is skipped (unless that leaves none).
+            from the actor's heading by this or more is skipped (unless that leaves none).
         max_paths: cap on the number of paths per actor, so dense lane graphs stay bounded.
         vertices_per_cell_side: polygon vertices per cell side along the arc (curved cells).
     """

@@ -9,8 +9,9 @@ transitions.
 
 Choices where the paper is silent (also in DESIGN section 4):
 
-- Start lanes must allow the actor's kind and point within 90 degrees of its heading; if that
-  leaves none, every lane within the radius is kept (a vehicle reversing or mis-headed).
+- Start lanes must allow the actor's kind and point within 90 degrees of its heading,
+  strictly (a crossing lane at right angles is out); if that leaves none, every lane within
+  the radius is kept (a vehicle reversing or mis-headed).
 - Near a lane joint A -> B both lanes are within the radius. The actor would get [A, B, ...]
   and [B, ...]; we keep A when the actor projects inside A, else B (it has passed the joint).
 - A cell is valid when at least half of it lies on the path (a dead end cuts the rest); the
@@ -25,6 +26,7 @@ polygon vertices per cell. Coordinates in metres in the world frame.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -42,6 +44,7 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 _JOINT_TOL_M = 1e-3
+_ALIGNED_EPS = 1e-6  # cos margin: a lane at exactly max_heading_diff_rad is not aligned
 _MAX_LANES_PER_PATH = 512  # guards against a cycle of near-zero-length lanes
 
 
@@ -196,7 +199,10 @@ def _start_lanes(
     )
     d = ahead - behind
     lane_heading = np.arctan2(d[:, 1], d[:, 0])
-    aligned = np.abs(wrap_angle(lane_heading - heading_rad)) <= config.max_heading_diff_rad
+    # Strictly within: on axis-aligned maps (SUMO grids) a junction's crossing lanes lie at
+    # exactly 90 degrees, and one within the radius is no lane the actor follows.
+    along = np.cos(wrap_angle(lane_heading - heading_rad))
+    aligned = along > math.cos(config.max_heading_diff_rad) + _ALIGNED_EPS
     if not aligned.any():
         aligned[:] = True
     starts = {

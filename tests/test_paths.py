@@ -75,6 +75,25 @@ def test_opposite_lane_is_dropped_unless_nothing_else_remains():
     assert [p.lane_ids for p in near_r] == [("R",)]
 
 
+def test_a_crossing_lane_at_right_angles_is_no_start_lane():
+    # A SUMO grid's junction: the crossing lane N runs at exactly 90 degrees to E.
+    lanes = [
+        lane_from_centerline("E", straight(0, 300, 0.0, n=31)),
+        lane_from_centerline("N", np.stack([np.full(21, 12.0), np.linspace(-100, 100, 21)], 1)),
+    ]
+    lane_map = LaneMap(lanes)
+    scene = _scene_at(lane_map, (10.0, 0.0))
+    near = lane_map.lanes_near(np.array([10.0, 0.0]), 2.0)
+    assert {lane_map.lane_ids[i] for i in near} == {"E", "N"}  # N is within the radius
+    assert [p.lane_ids for p in candidate_paths(scene, "a", 0)] == [("E",)]
+    # Within 90 degrees it is one: the same lane tilted by 1 degree towards the actor's heading.
+    tilt = np.deg2rad(1.0)
+    ys = np.linspace(-100, 100, 21)
+    lanes[1] = lane_from_centerline("N", np.stack([12.0 + ys * np.tan(tilt), ys], 1))
+    tilted = candidate_paths(_scene_at(LaneMap(lanes), (10.0, 0.0)), "a", 0)
+    assert {p.lane_ids[0] for p in tilted} == {"E", "N"}
+
+
 @pytest.mark.parametrize(
     ("x", "expected_starts"),
     [(49.5, {"A"}), (51.0, {"B", "C"})],
