@@ -3,9 +3,9 @@
 Top row, the trade-off the planner's goals are about: each predictor's mean progress
 against its near misses per km, by the constant-velocity count (left), with the actors
 along their lanes (middle) and the events both models see (right), with 95 % bootstrap
-intervals as error bars. Bottom row, the
-paired differences to the baseline predictor, one panel per metric, each with its interval
-and zero marked: an interval clear of zero is a difference the episodes resolve.
+intervals as error bars. Bottom row, the paired differences to the baseline predictor, one
+panel per metric, each with its interval and zero marked: an interval clear of zero is a
+difference the episodes resolve.
 
 Drawn on matplotlib's Agg canvas (no pyplot state) and written atomically.
 """
