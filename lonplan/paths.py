@@ -36,7 +36,7 @@ import shapely
 
 from lonplan.config import PATHS_PAPER, PathConfig
 from lonplan.errors import SceneError, SceneWarning
-from lonplan.geometry import FloatArray, arc_length, interpolate, wrap_angle
+from lonplan.geometry import FloatArray, arc_length, interpolate
 from lonplan.map.lane_map import LaneMap
 from lonplan.scene import Scene
 
@@ -201,7 +201,7 @@ def _start_lanes(
     lane_heading = np.arctan2(d[:, 1], d[:, 0])
     # Strictly within: on axis-aligned maps (SUMO grids) a junction's crossing lanes lie at
     # exactly 90 degrees, and one within the radius is no lane the actor follows.
-    along = np.cos(wrap_angle(lane_heading - heading_rad))
+    along = np.cos(lane_heading - heading_rad)
     aligned = along > math.cos(config.max_heading_diff_rad) + _ALIGNED_EPS
     if not aligned.any():
         aligned[:] = True

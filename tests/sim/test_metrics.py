@@ -154,7 +154,7 @@ def test_comparison_figure_draws_every_predictor(tmp_path):
     fig = plot_comparison(result)
     axes = fig.get_axes()
     assert len(axes) == len(NEAR_MISSES) + len(DIFFERENCES)
-    assert [ax.get_title() for ax in axes[:3]] == list(NEAR_MISSES.values())
+    assert [ax.get_title() for ax in axes[: len(NEAR_MISSES)]] == list(NEAR_MISSES.values())
     legend = [t.get_text() for t in axes[0].get_legend().get_texts()]
     assert legend == ["LON (baseline)", "CV", "UKF"]
     # The differences are drawn against LON: one row per other predictor, zero marked.
