@@ -17,11 +17,16 @@ The reading:
    minimum (a cell cannot be reached without the cells before it). :class:`BranchTree`
    reports how many unique cells that lowered.
 3. Shares. At a fork (and among the roots), branch b gets q_b = p_b / sum of its siblings'
-   p_b, where p_b is the p of b's first cell that overlaps its siblings' cells by less than
-   10 % of its area (diverging lanes overlap near the split, so the cells right after a
-   fork say nothing about the choice). Overlaps are areas of shapely intersections, one
-   vectorized call per branch (pairs from an STRtree; exact unions only where a cell meets
-   several siblings' cells). Siblings whose p_b are all 0 share equally.
+   p_b, where p_b is the p of b's first *clear* cell: one that overlaps its siblings' cells
+   by less than 10 % of its area and lies at least the actor's half diagonal from them.
+   Diverging lanes overlap near the split, and a cell is labelled occupied wherever the
+   swept footprint touches it (DESIGN section 5): an actor whose center stays on a
+   sibling's lane can touch any cell within its half diagonal of that lane's cells (a box's
+   corners swing out in a turn), so such cells say nothing about the choice. Where no cell
+   within ``_DEPTH_WINDOW`` cells of the first one under 10 % is clear (lanes that run on
+   side by side), that first one is read. Overlaps are areas of shapely intersections,
+   distances STRtree ``dwithin`` queries, one vectorized call per depth window. Siblings
+   whose p_b are all 0 share equally.
 4. A path's probability is the product of the shares along it; the leaves' probabilities
    sum to 1. The k most probable leaves come from Dijkstra on -log q from the virtual
    source (``networkx.single_source_dijkstra``); leaves of probability 0 are left out.
@@ -33,7 +38,7 @@ The reading:
    most probable), so k paths are k different readings rather than copies of one.
 6. Reach. Given the path, the probability of reaching cell k is p_k / Q_k, where Q_k is
    the product of the shares of the branches the path has entered by cell k (a branch
-   counts from its first non-overlapping cell on). The reach is the last cell where that
+   counts from its first clear cell on). The reach is the last cell where that
    is >= 0.5; the late and early reaches use 0.8 (nearer) and 0.2 (farther). Choice: the
    design's p_k / p_b, with p_b the p of the branch's first cell, equals this where the
    actor surely reaches the fork; where it does not (a fork near the edge of the horizon),
@@ -294,37 +299,78 @@ def _overlap_shares(
 _DEPTH_WINDOW = 4  # cells per depth window when looking for a branch's first free cell
 
 
+def _near_others(
+    polygons: npt.NDArray[np.object_],
+    tree: shapely.STRtree,
+    mine: IntArray,
+    mine_group: IntArray,
+    group_of: dict[int, int],
+    margin_m: float,
+) -> npt.NDArray[np.bool_]:
+    """Whether each ``mine`` cell lies within ``margin_m`` of another group's cells."""
+    near = np.zeros(len(mine), dtype=bool)
+    pos, other = tree.query(polygons[mine], predicate="dwithin", distance=margin_m)
+    other_group = np.array([group_of.get(int(o), -1) for o in other], dtype=np.int64)
+    keep = (other_group >= 0) & (other_group != mine_group[pos])
+    near[pos[keep]] = True
+    return near
+
+
 def _branch_cells(
-    cells: _Cells, tree: shapely.STRtree, below: list[IntArray], start_depth: int
+    cells: _Cells,
+    tree: shapely.STRtree,
+    below: list[IntArray],
+    start_depth: int,
+    margin_m: float,
 ) -> list[tuple[int, float] | None]:
-    """Per child subtree: (depth, p) of its first cells overlapping the others' by < 10 %.
+    """Per child subtree: (depth, p) of its first clear cells (step 3 of the module docstring).
 
     Depth windows of ``_DEPTH_WINDOW`` cells are tested in turn (most branches part within
-    a few cells), each for all unresolved children at once. None: the child never parts.
+    a few cells), each for all unresolved children at once. A child whose first cells under
+    10 % overlap are followed by no clear cell within a window keeps those. None: the child
+    never parts.
     """
     group_of: dict[int, int] = {}
     for g, members in reversed(list(enumerate(below))):
         group_of.update(dict.fromkeys(members.tolist(), g))
+    free: list[tuple[int, float] | None] = [None] * len(below)
     found: list[tuple[int, float] | None] = [None] * len(below)
     max_depth = max(int(cells.depth[m].max()) for m in below)
+
+    def first(picked: IntArray) -> tuple[int, float] | None:
+        if not len(picked):
+            return None
+        d = int(cells.depth[picked].min())
+        return d, float(cells.p[picked[cells.depth[picked] == d]].max())
+
     lo = start_depth
-    while lo <= max_depth and any(f is None for f in found):
+    while lo <= max_depth:
+        todo = [
+            g
+            for g in range(len(below))
+            if found[g] is None and (free[g] is None or lo <= free[g][0] + _DEPTH_WINDOW)
+        ]
+        if not todo:
+            break
         hi = lo + _DEPTH_WINDOW
-        todo = [g for g, f in enumerate(found) if f is None]
         picks = [
             below[g][(cells.depth[below[g]] >= lo) & (cells.depth[below[g]] < hi)] for g in todo
         ]
         mine = np.concatenate(picks)
         if len(mine):
             mine_group = np.repeat(np.array(todo), [len(x) for x in picks])
-            share = _overlap_shares(cells.polygons, tree, mine, mine_group, group_of)
+            under = (
+                _overlap_shares(cells.polygons, tree, mine, mine_group, group_of) < OVERLAP_SHARE
+            )
+            near = _near_others(cells.polygons, tree, mine, mine_group, group_of, margin_m)
             for g in todo:
-                free = mine[(mine_group == g) & (share < OVERLAP_SHARE)]
-                if len(free):
-                    d = int(cells.depth[free].min())
-                    found[g] = (d, float(cells.p[free[cells.depth[free] == d]].max()))
+                mask = mine_group == g
+                lead = free[g] = free[g] or first(mine[mask & under])
+                clear = first(mine[mask & ~near])  # apart, so under 10 % too
+                if clear is not None and lead is not None and clear[0] <= lead[0] + _DEPTH_WINDOW:
+                    found[g] = clear
         lo = hi
-    return found
+    return [f if f is not None else fr for f, fr in zip(found, free, strict=True)]
 
 
 def branch_tree(actor: PathOccupancy) -> BranchTree:
@@ -335,6 +381,15 @@ def branch_tree(actor: PathOccupancy) -> BranchTree:
             form a tree (a cell with two predecessors).
     """
     return _branch_tree(actor)[0]
+
+
+def _half_diagonal_m(actor: PathOccupancy) -> float:
+    """Half the footprint's diagonal: how far past its lane's cells an actor can touch."""
+    if actor.state is None:
+        length_m, width_m = ActorKind.VEHICLE.default_size_m
+    else:
+        length_m, width_m = actor.state.length_m, actor.state.width_m
+    return 0.5 * math.hypot(length_m, width_m)
 
 
 def _subtree(cells: _Cells, u: int) -> IntArray:
@@ -362,6 +417,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
                 )
             graph.add_edge(a, b, weight=0.0)
     index_of = {int(k): u for u, k in enumerate(cells.keys)}
+    margin_m = _half_diagonal_m(actor)
     tree = shapely.STRtree(cells.polygons) if len(cells.polygons) else None
     share: dict[int, float] = {}
     branch_depth: dict[int, int] = {}
@@ -378,7 +434,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
         p_b = []
         below = [_subtree(cells, index_of[c]) for c in children]
         assert tree is not None
-        first = _branch_cells(cells, tree, below, int(cells.depth[index_of[children[0]]]))
+        first = _branch_cells(cells, tree, below, int(cells.depth[index_of[children[0]]]), margin_m)
         for child, hit in zip(children, first, strict=True):
             if hit is not None:
                 d, pb = hit
@@ -444,7 +500,7 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
 
     Reads the spatial occupancy prediction (per cell: occupied at some time within the
     horizon) as branch choices and reaches, as the module docstring describes: running
-    minimum along each path, branch shares at forks from the first non-overlapping cells,
+    minimum along each path, branch shares at forks from the first clear cells,
     path probability = product of shares, the k best leaves by Dijkstra on -log q (the
     leaves below a fork beyond the reach merged into one path), reaches
     at 0.5 (nominal), 0.8 (late) and 0.2 (early) of the probability given the path. It is

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import shapely
 
 from lonplan.errors import ConfigError, SceneError
 from lonplan.map import LaneMap
@@ -106,21 +107,41 @@ def test_fork_branch_probabilities_follow_the_branch_cells(fork_scene) -> None:
         np.testing.assert_array_equal(path.cell_keys, occ.cell_keys[path.path_indices[0]])
 
 
-def test_fork_shares_come_from_the_first_non_overlapping_cell(fork_scene) -> None:
-    """Overlapping cells right after the split carry the trunk's p; they do not decide."""
+def _first_depths(occ: PathOccupancy, margin_m: float) -> dict[str, tuple[int, int]]:
+    """Per branch: its first cell under 10 % overlap and its first cell ``margin_m`` apart."""
+    out = {}
+    for i, path in enumerate(occ.paths):
+        other = shapely.union_all(list(occ.paths[1 - i].cell_polygons))
+        cells = path.cell_polygons
+        free = [shapely.area(shapely.intersection(c, other)) < 0.1 * c.area for c in cells]
+        clear = [shapely.distance(c, other) >= margin_m for c in cells]
+        out[path.lane_ids[-1]] = (free.index(True), clear.index(True))
+    return out
+
+
+def test_fork_shares_come_from_the_first_clear_cell(fork_scene) -> None:
+    """Cells a car on the other branch can touch carry the trunk's p; they do not decide.
+
+    Right after the split the cells overlap the other branch; a few cells on they no longer
+    overlap it but lie within the car's half diagonal of it, where its swept footprint
+    touches them (labels count any touch). The share is read at the first cell beyond.
+    """
+    state = actor_state(fork_scene, "car", 10)
+    half_diagonal = 0.5 * math.hypot(state.length_m, state.width_m)
+    occ = _occupancy(fork_scene, "car", 10, lambda path, shared: np.ones(len(shared)))
+    depths = _first_depths(occ, half_diagonal)
+    assert all(free < clear for free, clear in depths.values())  # the case exists here
 
     def p_of(path, shared):
         p = np.ones(len(shared))
-        first = int(np.argmin(shared))
-        value = 0.8 if path.lane_ids[-1] == "B" else 0.2
-        p[first + 3 :] = value  # the three cells after the split overlap: p stays 1 there
+        p[depths[path.lane_ids[-1]][1] :] = 0.8 if path.lane_ids[-1] == "B" else 0.2
         return p
 
     occ = _occupancy(fork_scene, "car", 10, p_of)
     tree = branch_tree(occ)
     shared = int((occ.cell_keys[0] == occ.cell_keys[1]).sum())
-    depths = {tree.branch_depth[int(occ.cell_keys[i, shared])] for i in range(2)}
-    assert depths == {shared + 3}
+    for i, path in enumerate(occ.paths):
+        assert tree.branch_depth[int(occ.cell_keys[i, shared])] == depths[path.lane_ids[-1]][1]
     probs = {p.lane_ids[-1]: p.probability for p in most_likely_paths(occ)}
     assert probs == pytest.approx({"B": 0.8, "C": 0.2})
 
