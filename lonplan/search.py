@@ -94,8 +94,8 @@ class BranchTree:
         roots: first cells of the distinct start lanes.
         leaves: cells without successors.
         share: branch start (a root or a fork's child) -> its share q_b.
-        branch_depth: branch start -> index of its first cell overlapping its siblings'
-            by < 10 % (where the share is read, and from where Q_k counts it).
+        branch_depth: branch start -> index of its first clear cell (step 3 of the module
+            docstring: where the share is read, and from where Q_k counts it).
         running_min_changed: unique cells whose p the running minimum lowered.
         num_cells: unique valid cells.
         forks_beyond_reach: forks whose branches lie beyond the early reach (step 5 of the
@@ -262,6 +262,22 @@ def _cells(actor: PathOccupancy) -> tuple[_Cells, FloatArray]:
     return cells, p_rm
 
 
+def _pairs_with_others(
+    polygons: npt.NDArray[np.object_],
+    tree: shapely.STRtree,
+    mine: IntArray,
+    mine_group: IntArray,
+    group_of: dict[int, int],
+    predicate: str,
+    distance: float | None = None,
+) -> tuple[IntArray, IntArray]:
+    """(position in ``mine``, cell) pairs meeting ``predicate`` across a fork's groups."""
+    pos, other = tree.query(polygons[mine], predicate=predicate, distance=distance)
+    other_group = np.array([group_of.get(int(o), -1) for o in other], dtype=np.int64)
+    keep = (other_group >= 0) & (other_group != mine_group[pos])
+    return pos[keep], other[keep]
+
+
 def _overlap_shares(
     polygons: npt.NDArray[np.object_],
     tree: shapely.STRtree,
@@ -278,10 +294,7 @@ def _overlap_shares(
     """
     areas = np.maximum(shapely.area(polygons[mine]), 1e-12)
     covered = np.zeros(len(mine))
-    pos, other = tree.query(polygons[mine], predicate="intersects")
-    other_group = np.array([group_of.get(int(o), -1) for o in other], dtype=np.int64)
-    keep = (other_group >= 0) & (other_group != mine_group[pos])
-    pos, other = pos[keep], other[keep]
+    pos, other = _pairs_with_others(polygons, tree, mine, mine_group, group_of, "intersects")
     if len(pos):
         inter = shapely.area(shapely.intersection(polygons[mine[pos]], polygons[other]))
         np.add.at(covered, pos, inter)
@@ -296,7 +309,7 @@ def _overlap_shares(
     return covered / areas
 
 
-_DEPTH_WINDOW = 4  # cells per depth window when looking for a branch's first free cell
+_DEPTH_WINDOW = 4  # cells per depth window when looking for a branch's first clear cell
 
 
 def _near_others(
@@ -309,10 +322,8 @@ def _near_others(
 ) -> npt.NDArray[np.bool_]:
     """Whether each ``mine`` cell lies within ``margin_m`` of another group's cells."""
     near = np.zeros(len(mine), dtype=bool)
-    pos, other = tree.query(polygons[mine], predicate="dwithin", distance=margin_m)
-    other_group = np.array([group_of.get(int(o), -1) for o in other], dtype=np.int64)
-    keep = (other_group >= 0) & (other_group != mine_group[pos])
-    near[pos[keep]] = True
+    pos, _ = _pairs_with_others(polygons, tree, mine, mine_group, group_of, "dwithin", margin_m)
+    near[pos] = True
     return near
 
 
@@ -336,6 +347,7 @@ def _branch_cells(
     free: list[tuple[int, float] | None] = [None] * len(below)
     found: list[tuple[int, float] | None] = [None] * len(below)
     max_depth = max(int(cells.depth[m].max()) for m in below)
+    deadline = [max_depth] * len(below)  # a clear cell counts up to here
 
     def first(picked: IntArray) -> tuple[int, float] | None:
         if not len(picked):
@@ -344,12 +356,8 @@ def _branch_cells(
         return d, float(cells.p[picked[cells.depth[picked] == d]].max())
 
     lo = start_depth
-    while lo <= max_depth:
-        todo = [
-            g
-            for g in range(len(below))
-            if found[g] is None and (free[g] is None or lo <= free[g][0] + _DEPTH_WINDOW)
-        ]
+    while True:
+        todo = [g for g in range(len(below)) if found[g] is None and lo <= deadline[g]]
         if not todo:
             break
         hi = lo + _DEPTH_WINDOW
@@ -365,9 +373,11 @@ def _branch_cells(
             near = _near_others(cells.polygons, tree, mine, mine_group, group_of, margin_m)
             for g in todo:
                 mask = mine_group == g
-                lead = free[g] = free[g] or first(mine[mask & under])
+                if free[g] is None and (lead := first(mine[mask & under])) is not None:
+                    free[g] = lead
+                    deadline[g] = lead[0] + _DEPTH_WINDOW
                 clear = first(mine[mask & ~near])  # apart, so under 10 % too
-                if clear is not None and lead is not None and clear[0] <= lead[0] + _DEPTH_WINDOW:
+                if clear is not None and clear[0] <= deadline[g]:
                     found[g] = clear
         lo = hi
     return [f if f is not None else fr for f, fr in zip(found, free, strict=True)]
