@@ -367,18 +367,34 @@ def _branch_cells(
         mine = np.concatenate(picks)
         if len(mine):
             mine_group = np.repeat(np.array(todo), [len(x) for x in picks])
-            under = (
-                _overlap_shares(cells.polygons, tree, mine, mine_group, group_of) < OVERLAP_SHARE
-            )
-            near = _near_others(cells.polygons, tree, mine, mine_group, group_of, margin_m)
+            # Past a child's first cell under 10 %, a clear cell needs no overlap test.
+            under = np.array([free[g] is not None for g in mine_group], dtype=bool)
+            if not under.all():
+                test = np.flatnonzero(~under)
+                shares = _overlap_shares(
+                    cells.polygons, tree, mine[test], mine_group[test], group_of
+                )
+                under[test] = shares < OVERLAP_SHARE
             for g in todo:
-                mask = mine_group == g
-                if free[g] is None and (lead := first(mine[mask & under])) is not None:
-                    free[g] = lead
-                    deadline[g] = lead[0] + _DEPTH_WINDOW
-                clear = first(mine[mask & ~near])  # apart, so under 10 % too
-                if clear is not None and clear[0] <= deadline[g]:
-                    found[g] = clear
+                if free[g] is None:
+                    free[g] = lead = first(mine[(mine_group == g) & under])
+                    if lead is not None:
+                        deadline[g] = lead[0] + _DEPTH_WINDOW
+            # Clearance is the costly test (polygon distances): depth by depth, only on
+            # cells under 10 % overlap, until each child has its first clear cell.
+            depth = cells.depth[mine]
+            candidate = under & (depth <= np.asarray(deadline)[mine_group])
+            for d in range(lo, hi):
+                at = np.flatnonzero(candidate & (depth == d))
+                at = at[[found[g] is None for g in mine_group[at]]]
+                if not len(at):
+                    continue
+                near = _near_others(
+                    cells.polygons, tree, mine[at], mine_group[at], group_of, margin_m
+                )
+                for g in np.unique(mine_group[at[~near]]).tolist():
+                    hit = mine[at[~near & (mine_group[at] == g)]]
+                    found[g] = (d, float(cells.p[hit].max()))
         lo = hi
     return [f if f is not None else fr for f, fr in zip(found, free, strict=True)]
 
