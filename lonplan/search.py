@@ -312,21 +312,6 @@ def _overlap_shares(
 _DEPTH_WINDOW = 4  # cells per depth window when looking for a branch's first clear cell
 
 
-def _near_others(
-    polygons: npt.NDArray[np.object_],
-    tree: shapely.STRtree,
-    mine: IntArray,
-    mine_group: IntArray,
-    group_of: dict[int, int],
-    margin_m: float,
-) -> npt.NDArray[np.bool_]:
-    """Whether each ``mine`` cell lies within ``margin_m`` of another group's cells."""
-    near = np.zeros(len(mine), dtype=bool)
-    pos, _ = _pairs_with_others(polygons, tree, mine, mine_group, group_of, "dwithin", margin_m)
-    near[pos] = True
-    return near
-
-
 def _branch_cells(
     cells: _Cells,
     tree: shapely.STRtree,
@@ -389,9 +374,11 @@ def _branch_cells(
                 at = at[[found[g] is None for g in mine_group[at]]]
                 if not len(at):
                     continue
-                near = _near_others(
-                    cells.polygons, tree, mine[at], mine_group[at], group_of, margin_m
+                pos, _ = _pairs_with_others(
+                    cells.polygons, tree, mine[at], mine_group[at], group_of, "dwithin", margin_m
                 )
+                near = np.zeros(len(at), dtype=bool)
+                near[pos] = True
                 for g in np.unique(mine_group[at[~near]]).tolist():
                     hit = mine[at[~near & (mine_group[at] == g)]]
                     found[g] = (d, float(cells.p[hit].max()))
