@@ -24,9 +24,10 @@ The reading:
    sibling's lane can touch any cell within its half diagonal of that lane's cells (a box's
    corners swing out in a turn), so such cells say nothing about the choice. Where no cell
    within ``_DEPTH_WINDOW`` cells of the first one under 10 % is clear (lanes that run on
-   side by side), that first one is read. Overlaps are areas of shapely intersections,
-   distances STRtree ``dwithin`` queries, one vectorized call per depth window. Siblings
-   whose p_b are all 0 share equally.
+   side by side), that first one is read (the lane-change roots of step 1 are such lanes).
+   Overlaps are areas of shapely intersections, one vectorized call per depth window;
+   clearances are STRtree ``dwithin`` queries, one per depth and only on cells under 10 %.
+   Siblings whose p_b are all 0 share equally.
 4. A path's probability is the product of the shares along it; the leaves' probabilities
    sum to 1. The k most probable leaves come from Dijkstra on -log q from the virtual
    source (``networkx.single_source_dijkstra``); leaves of probability 0 are left out.
