@@ -79,7 +79,6 @@ LATE_LEVEL = 0.8
 EARLY_LEVEL = 0.2
 
 IntArray = npt.NDArray[np.int64]
-_DEFAULT_LENGTH_M = ActorKind.VEHICLE.default_size_m[0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -263,51 +262,58 @@ def _cells(actor: PathOccupancy) -> tuple[_Cells, FloatArray]:
     return cells, p_rm
 
 
-def _pairs_with_others(
-    polygons: npt.NDArray[np.object_],
-    tree: shapely.STRtree,
-    mine: IntArray,
-    mine_group: IntArray,
-    group_of: dict[int, int],
-    predicate: str,
-    distance: float | None = None,
-) -> tuple[IntArray, IntArray]:
-    """(position in ``mine``, cell) pairs meeting ``predicate`` across a fork's groups."""
-    pos, other = tree.query(polygons[mine], predicate=predicate, distance=distance)
-    other_group = np.array([group_of.get(int(o), -1) for o in other], dtype=np.int64)
-    keep = (other_group >= 0) & (other_group != mine_group[pos])
-    return pos[keep], other[keep]
+@dataclass(frozen=True, eq=False)
+class _Fork:
+    """A fork's child subtrees over the actor's cells, for the overlap and clearance tests.
 
-
-def _overlap_shares(
-    polygons: npt.NDArray[np.object_],
-    tree: shapely.STRtree,
-    mine: IntArray,
-    mine_group: IntArray,
-    group_of: dict[int, int],
-) -> FloatArray:
-    """Share of each ``mine`` cell's area that the cells of the other groups cover.
-
-    Groups are a fork's child subtrees (``group_of``: cell -> group). One STRtree query and
-    one vectorized intersection over all candidate pairs; the sum of a cell's pairwise
-    overlaps bounds the union's from above and the largest one from below, and the exact
-    union is computed only where the 10 % threshold lies between.
+    Attributes:
+        polygons: (U,) the actor's unique cell polygons.
+        tree: ``shapely.STRtree`` over ``polygons``.
+        group: (U,) the child subtree of each cell, -1 for cells outside the fork.
     """
-    areas = np.maximum(shapely.area(polygons[mine]), 1e-12)
-    covered = np.zeros(len(mine))
-    pos, other = _pairs_with_others(polygons, tree, mine, mine_group, group_of, "intersects")
-    if len(pos):
-        inter = shapely.area(shapely.intersection(polygons[mine[pos]], polygons[other]))
-        np.add.at(covered, pos, inter)
-        largest = np.zeros(len(mine))
-        np.maximum.at(largest, pos, inter)
-        unsure = np.flatnonzero(
-            (covered >= OVERLAP_SHARE * areas) & (largest < OVERLAP_SHARE * areas)
-        )
-        for m in unsure:  # partners that may overlap each other: the exact union
-            union = shapely.union_all(polygons[other[pos == m]])
-            covered[m] = shapely.area(shapely.intersection(polygons[mine[m]], union))
-    return covered / areas
+
+    polygons: npt.NDArray[np.object_]
+    tree: shapely.STRtree
+    group: IntArray
+
+    def pairs(
+        self, mine: IntArray, predicate: str, distance: float | None = None
+    ) -> tuple[IntArray, IntArray]:
+        """(position in ``mine``, cell) pairs meeting ``predicate`` across the subtrees."""
+        pos, other = self.tree.query(self.polygons[mine], predicate=predicate, distance=distance)
+        other_group = self.group[other]
+        keep = (other_group >= 0) & (other_group != self.group[mine[pos]])
+        return pos[keep], other[keep]
+
+    def overlap_shares(self, mine: IntArray) -> FloatArray:
+        """Share of each ``mine`` cell's area that the cells of the other subtrees cover.
+
+        One STRtree query and one vectorized intersection over all candidate pairs; the sum
+        of a cell's pairwise overlaps bounds the union's from above and the largest one from
+        below, and the exact union is computed only where the 10 % threshold lies between.
+        """
+        polygons = self.polygons
+        areas = np.maximum(shapely.area(polygons[mine]), 1e-12)
+        covered = np.zeros(len(mine))
+        pos, other = self.pairs(mine, "intersects")
+        if len(pos):
+            inter = shapely.area(shapely.intersection(polygons[mine[pos]], polygons[other]))
+            np.add.at(covered, pos, inter)
+            largest = np.zeros(len(mine))
+            np.maximum.at(largest, pos, inter)
+            unsure = np.flatnonzero(
+                (covered >= OVERLAP_SHARE * areas) & (largest < OVERLAP_SHARE * areas)
+            )
+            for m in unsure:  # partners that may overlap each other: the exact union
+                union = shapely.union_all(polygons[other[pos == m]])
+                covered[m] = shapely.area(shapely.intersection(polygons[mine[m]], union))
+        return covered / areas
+
+    def clear(self, mine: IntArray, margin_m: float) -> npt.NDArray[np.bool_]:
+        """Whether each ``mine`` cell lies farther than ``margin_m`` from the other subtrees."""
+        out = np.ones(len(mine), dtype=bool)
+        out[self.pairs(mine, "dwithin", margin_m)[0]] = False
+        return out
 
 
 _DEPTH_WINDOW = 4  # cells per depth window when looking for a branch's first clear cell
@@ -327,13 +333,14 @@ def _branch_cells(
     10 % overlap are followed by no clear cell within a window keeps those. None: the child
     never parts.
     """
-    group_of: dict[int, int] = {}
-    for g, members in reversed(list(enumerate(below))):
-        group_of.update(dict.fromkeys(members.tolist(), g))
+    group = np.full(len(cells.keys), -1, dtype=np.int64)
+    for g, members in enumerate(below):  # a tree: the subtrees are disjoint
+        group[members] = g
+    fork = _Fork(cells.polygons, tree, group)
     free: list[tuple[int, float] | None] = [None] * len(below)
     found: list[tuple[int, float] | None] = [None] * len(below)
     max_depth = max(int(cells.depth[m].max()) for m in below)
-    deadline = [max_depth] * len(below)  # a clear cell counts up to here
+    deadline = np.full(len(below), max_depth)  # a clear cell counts up to here
 
     def first(picked: IntArray) -> tuple[int, float] | None:
         if not len(picked):
@@ -354,13 +361,11 @@ def _branch_cells(
         if len(mine):
             mine_group = np.repeat(np.array(todo), [len(x) for x in picks])
             # Past a child's first cell under 10 %, a clear cell needs no overlap test.
-            under = np.array([free[g] is not None for g in mine_group], dtype=bool)
+            has_free = np.array([f is not None for f in free])
+            under = has_free[mine_group]
             if not under.all():
                 test = np.flatnonzero(~under)
-                shares = _overlap_shares(
-                    cells.polygons, tree, mine[test], mine_group[test], group_of
-                )
-                under[test] = shares < OVERLAP_SHARE
+                under[test] = fork.overlap_shares(mine[test]) < OVERLAP_SHARE
             for g in todo:
                 if free[g] is None:
                     free[g] = lead = first(mine[(mine_group == g) & under])
@@ -369,20 +374,15 @@ def _branch_cells(
             # Clearance is the costly test (polygon distances): depth by depth, only on
             # cells under 10 % overlap, until each child has its first clear cell.
             depth = cells.depth[mine]
-            candidate = under & (depth <= np.asarray(deadline)[mine_group])
+            candidate = under & (depth <= deadline[mine_group])
             for d in range(lo, hi):
-                at = np.flatnonzero(candidate & (depth == d))
-                at = at[[found[g] is None for g in mine_group[at]]]
+                unresolved = np.array([f is None for f in found])
+                at = np.flatnonzero(candidate & (depth == d) & unresolved[mine_group])
                 if not len(at):
                     continue
-                pos, _ = _pairs_with_others(
-                    cells.polygons, tree, mine[at], mine_group[at], group_of, "dwithin", margin_m
-                )
-                near = np.zeros(len(at), dtype=bool)
-                near[pos] = True
-                for g in np.unique(mine_group[at[~near]]).tolist():
-                    hit = mine[at[~near & (mine_group[at] == g)]]
-                    found[g] = (d, float(cells.p[hit].max()))
+                hits = at[fork.clear(mine[at], margin_m)]
+                for g in np.unique(mine_group[hits]).tolist():
+                    found[g] = (d, float(cells.p[mine[hits[mine_group[hits] == g]]].max()))
         lo = hi
     return [f if f is not None else fr for f, fr in zip(found, free, strict=True)]
 
@@ -397,13 +397,11 @@ def branch_tree(actor: PathOccupancy) -> BranchTree:
     return _branch_tree(actor)[0]
 
 
-def _half_diagonal_m(actor: PathOccupancy) -> float:
-    """Half the footprint's diagonal: how far past its lane's cells an actor can touch."""
+def _size_m(actor: PathOccupancy) -> tuple[float, float]:
+    """The actor's (length, width); a car's default where the prediction has no state."""
     if actor.state is None:
-        length_m, width_m = ActorKind.VEHICLE.default_size_m
-    else:
-        length_m, width_m = actor.state.length_m, actor.state.width_m
-    return 0.5 * math.hypot(length_m, width_m)
+        return ActorKind.VEHICLE.default_size_m
+    return actor.state.length_m, actor.state.width_m
 
 
 def _subtree(cells: _Cells, u: int) -> IntArray:
@@ -431,7 +429,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
                 )
             graph.add_edge(a, b, weight=0.0)
     index_of = {int(k): u for u, k in enumerate(cells.keys)}
-    margin_m = _half_diagonal_m(actor)
+    margin_m = 0.5 * math.hypot(*_size_m(actor))  # how far past its lane an actor touches
     tree = shapely.STRtree(cells.polygons) if len(cells.polygons) else None
     share: dict[int, float] = {}
     branch_depth: dict[int, int] = {}
@@ -539,7 +537,7 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
     if not tree.leaves:
         return []
     dist, route = nx.single_source_dijkstra(tree.graph, SOURCE, weight="weight")
-    length_m = actor.state.length_m if actor.state is not None else _DEFAULT_LENGTH_M
+    length_m = _size_m(actor)[0]
     end_of: dict[int, list[int]] = {}
     for i, row in enumerate(cells.rows):
         if len(row):
