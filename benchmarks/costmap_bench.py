@@ -36,6 +36,7 @@ import shapely
 from benchmarks.common import Settings, case_name, real_sources
 from benchmarks.harness import Row, Timing, measure
 from benchmarks.reference_grid import ref_cell_boxes, ref_swept_geometry
+from lonplan.config import REACH_LEVELS_DEFAULT
 from lonplan.costmap import (
     K_PATHS,
     MC_SAMPLES,
@@ -118,7 +119,9 @@ def ref_costmap_layers(
     mixture_s = 0.0
     for actor_id, prediction in predictor.predictions.items():
         start = time.perf_counter()
-        geom = _geometry(prediction, edges, K_PATHS, mc_samples, _rng(0, actor_id))
+        geom = _geometry(
+            prediction, edges, K_PATHS, mc_samples, _rng(0, actor_id), REACH_LEVELS_DEFAULT
+        )
         occ = np.zeros(h * w)
         by_time = np.zeros((b, h * w))
         if isinstance(prediction, PathOccupancy):

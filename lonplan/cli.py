@@ -194,6 +194,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate_trajectories(args: argparse.Namespace) -> int:
+    from lonplan.config import ReachLevels
     from lonplan.errors import ConfigError
     from lonplan.evaluation.runner import parse_shard
     from lonplan.evaluation.trajectories import (
@@ -222,6 +223,7 @@ def _cmd_evaluate_trajectories(args: argparse.Namespace) -> int:
             max_frames_per_scene=args.max_frames,
             model_path=args.model,
             mtp_model_path=args.mtp_model,
+            reach_levels=ReachLevels.parse(args.reach_levels),
         )
         run = evaluate_trajectories(
             args.source,
@@ -368,6 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
     evt.add_argument("--model", default=None, help="LON checkpoint (default: shipped)")
     evt.add_argument("--mtp-model", default=None, help="MTP checkpoint (default: shipped)")
     evt.add_argument("--bootstrap", type=int, default=1000, help="scene-bootstrap resamples")
+    evt.add_argument(
+        "--reach-levels",
+        default="0.5,0.8,0.2",
+        metavar="NOMINAL,LATE,EARLY",
+        help="levels of p given the path at which LON's reaches are read",
+    )
     evt.add_argument(
         "--aggregate", default=None, metavar="DIR", help="only merge the parts in DIR (shards)"
     )

@@ -531,3 +531,59 @@ class TimingConfig:
 
 TIMING_DEFAULT = TimingConfig()
 """Limits by actor kind for timing predicted paths (plausible, not extreme, manoeuvres)."""
+
+
+@dataclass(frozen=True)
+class ReachLevels:
+    """Where a most likely path's reaches are read (DESIGN section 9, ``lonplan.search``).
+
+    Each reach is the last cell whose probability of being reached given the path is at
+    least its level. If those probabilities were calibrated, the recorded position at the
+    horizon would lie beyond the reach read at level x in a share x of the actor-frames;
+    ``lonplan evaluate-trajectories`` measures that share over a grid of levels and reports
+    the levels at which it is 0.5, 0.2 and 0.8 (its ``reach`` block).
+
+    Attributes:
+        nominal: the reach the timing puts the actor's center at (0.5: the median).
+        late: the nearer reach of the late profile (0.8).
+        early: the farther reach of the early profile (0.2); forks whose branches are all
+            less likely than this to be reached are "beyond the reach" (search step 5).
+    """
+
+    nominal: float = 0.5
+    late: float = 0.8
+    early: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("nominal", "late", "early"):
+            value = getattr(self, name)
+            _require(
+                isinstance(value, (int, float)) and math.isfinite(value) and 0 < value <= 1,
+                f"ReachLevels.{name} must be in (0, 1], got {value}",
+            )
+        _require(
+            self.early <= self.nominal <= self.late,
+            f"ReachLevels need early <= nominal <= late, got {self.early}, {self.nominal}, "
+            f"{self.late}",
+        )
+
+    @classmethod
+    def parse(cls, text: str) -> ReachLevels:
+        """From ``"NOMINAL,LATE,EARLY"`` (a command line's ``--reach-levels``)."""
+        parts = text.split(",")
+        try:
+            values = [float(v) for v in parts]
+        except ValueError:
+            values = []
+        _require(len(values) == 3, f"reach levels are NOMINAL,LATE,EARLY numbers, got {text!r}")
+        return cls(*values)
+
+
+REACH_LEVELS_DEFAULT = ReachLevels()
+"""The design's levels: 0.5 (nominal), 0.8 (late), 0.2 (early)."""
+REACH_LEVELS_SIM = ReachLevels(nominal=0.30, late=0.85, early=0.05)
+"""Levels measured on simulation (``lonplan evaluate-trajectories`` at 9 s on 20 scenes of
+``lonplan data generate --seed 3000 --network mixed``, 370 actor-frames): the recorded position
+lies beyond the reach read at 0.30 / 0.85 / 0.05 in 50 / 80 / 20 % of the frames. On held-out
+scenes they gave the brackets 68 % coverage (41 % at the design's levels; README). Not the
+default: the closed-loop comparisons ran at the design's levels."""

@@ -90,7 +90,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from lonplan.config import UKF_DEFAULT
+from lonplan.config import REACH_LEVELS_DEFAULT, UKF_DEFAULT, ReachLevels
 from lonplan.errors import ConfigError, SceneError
 from lonplan.geometry import FloatArray, box_corners
 from lonplan.grid import (
@@ -379,6 +379,7 @@ def costmap(
     time_bin_s: float = TIME_BIN_S,
     mc_samples: int = MC_SAMPLES,
     seed: int = 0,
+    reach_levels: ReachLevels = REACH_LEVELS_DEFAULT,
 ) -> CostMap:
     """The cost map around the SDV at one step (see the module docstring for the layers).
 
@@ -394,6 +395,8 @@ def costmap(
         time_bin_s: width of the time bins (the last one ends at the horizon).
         mc_samples: Monte Carlo samples per trajectory mixture.
         seed: seeds every actor's Monte Carlo generator (with the actor id).
+        reach_levels: where the most likely paths' reaches are read
+            (:func:`lonplan.search.most_likely_paths`).
 
     Returns:
         The :class:`CostMap`.
@@ -428,7 +431,9 @@ def costmap(
     free_by_time = np.ones((len(edges) - 1, *spec.shape))
     trajectories: dict[str, tuple[TimedTrajectory, ...]] = {}
     for actor_id in ids:
-        geom = _geometry(predictions[actor_id], edges, k_paths, mc_samples, _rng(seed, actor_id))
+        geom = _geometry(
+            predictions[actor_id], edges, k_paths, mc_samples, _rng(seed, actor_id), reach_levels
+        )
         trajectories[actor_id] = geom.trajectories
         if geom.occupancy is None:  # a mixture: both layers from one pass on one window
             window = _window(spec, geom.lo_m, geom.hi_m)
@@ -470,6 +475,7 @@ def actor_layers(
     time_bin_s: float = TIME_BIN_S,
     mc_samples: int = MC_SAMPLES,
     seed: int = 0,
+    reach_levels: ReachLevels = REACH_LEVELS_DEFAULT,
 ) -> ActorLayers:
     """One actor's layers on a whole grid, as :func:`costmap` computes them on its window.
 
@@ -479,7 +485,8 @@ def actor_layers(
     """
     edges = _time_edges(horizon_s, time_bin_s)
     _check_counts(k_paths, mc_samples)
-    geom = _geometry(prediction, edges, k_paths, mc_samples, _rng(seed, prediction.actor_id))
+    rng = _rng(seed, prediction.actor_id)
+    geom = _geometry(prediction, edges, k_paths, mc_samples, rng, reach_levels)
     occ, by_time = _rasterize(geom, spec)
     return ActorLayers(occ, by_time, geom.trajectories)
 
@@ -610,9 +617,10 @@ def _geometry(
     k_paths: int,
     mc_samples: int,
     rng: np.random.Generator,
+    reach_levels: ReachLevels,
 ) -> _Geometry:
     if isinstance(prediction, PathOccupancy):
-        return _path_geometry(prediction, edges, k_paths)
+        return _path_geometry(prediction, edges, k_paths, reach_levels)
     if isinstance(prediction, TrajectoryMixture):
         return _mixture_geometry(prediction, edges, mc_samples, rng)
     raise ConfigError(
@@ -621,7 +629,9 @@ def _geometry(
     )
 
 
-def _path_geometry(occ: PathOccupancy, edges: FloatArray, k_paths: int) -> _Geometry:
+def _path_geometry(
+    occ: PathOccupancy, edges: FloatArray, k_paths: int, reach_levels: ReachLevels
+) -> _Geometry:
     state = occ.state
     if state is None:
         raise ConfigError(
@@ -636,7 +646,8 @@ def _path_geometry(occ: PathOccupancy, edges: FloatArray, k_paths: int) -> _Geom
         width,
     )[0]
     horizon = float(edges[-1])
-    trajs = tuple(path.timed(horizon) for path in most_likely_paths(occ, k_paths))
+    paths = most_likely_paths(occ, k_paths, reach_levels)
+    trajs = tuple(path.timed(horizon) for path in paths)
     b = len(edges) - 1
     points = [box]
     valid = occ.cell_valid & (occ.p > 0)

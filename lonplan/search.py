@@ -32,15 +32,18 @@ The reading:
    sum to 1. The k most probable leaves come from Dijkstra on -log q from the virtual
    source (``networkx.single_source_dijkstra``); leaves of probability 0 are left out.
 5. Forks beyond the reach. A fork whose branches are all unlikely to be reached given the
-   path so far (max_b p_b / Q < 0.2, Q the product of the shares entered before it) is no
-   choice the prediction informs: its shares are read from p near 0, and the early reach of
-   every leaf below lies before its branches' cells. The leaves below such a fork are one
-   path (:func:`most_likely_paths` sums their probabilities and takes the geometry of the
-   most probable), so k paths are k different readings rather than copies of one.
+   path so far (max_b p_b / Q < 0.2, the early level; Q the product of the shares entered
+   before it) is no choice the prediction informs: its shares are read from p near 0,
+   and the early reach of every leaf below lies before its branches' cells. The leaves
+   below such a fork are one path (:func:`most_likely_paths` sums their probabilities and
+   takes the geometry of the most probable), so k paths are k different readings rather
+   than copies of one.
 6. Reach. Given the path, the probability of reaching cell k is p_k / Q_k, where Q_k is
    the product of the shares of the branches the path has entered by cell k (a branch
-   counts from its first clear cell on). The reach is the last cell where that
-   is >= 0.5; the late and early reaches use 0.8 (nearer) and 0.2 (farther). Choice: the
+   counts from its first clear cell on), capped at 1. The reach is the last cell where
+   that is >= 0.5; the late and early reaches use 0.8 (nearer) and 0.2 (farther)
+   (:class:`~lonplan.config.ReachLevels`; ``lonplan evaluate-trajectories`` measures how
+   often the recorded position lies beyond the reach read at each level). Choice: the
    design's p_k / p_b, with p_b the p of the branch's first cell, equals this where the
    actor surely reaches the fork; where it does not (a fork near the edge of the horizon),
    dividing by p_b would condition on reaching the fork and push every reach past it.
@@ -62,10 +65,9 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from lonplan.config import TIMING_DEFAULT, TimingConfig
+from lonplan.config import REACH_LEVELS_DEFAULT, TIMING_DEFAULT, ReachLevels, TimingConfig
 from lonplan.errors import ConfigError, SceneError
 from lonplan.geometry import FloatArray
-from lonplan.paths import LanePath
 from lonplan.predictors.path_occupancy import ActorState, PathOccupancy
 from lonplan.scene import ActorKind
 from lonplan.timing import TimedTrajectory, time_along
@@ -74,9 +76,6 @@ SOURCE = -1
 """The virtual source node of every :class:`BranchTree` (cell keys are >= 0)."""
 OVERLAP_SHARE = 0.1
 """A branch's cell "overlaps its siblings" when this share of its area or more does."""
-REACH_LEVEL = 0.5
-LATE_LEVEL = 0.8
-EARLY_LEVEL = 0.2
 
 IntArray = npt.NDArray[np.int64]
 
@@ -137,16 +136,18 @@ class ActorPath:
             geometry).
         cell_keys: (N,) the path's valid cells.
         p: (N,) their probabilities after the running minimum.
-        p_given_path: (N,) p / Q: the probability of reaching each cell given the path.
+        p_given_path: (N,) p / Q: the probability of reaching each cell given the path
+            (capped at 1: siblings' p_b can sum to more than 1).
         running_min_changed: cells of this path whose p the running minimum lowered.
         reach_cell / reach_late_cell / reach_early_cell: last cell where ``p_given_path``
-            >= 0.5 / 0.8 / 0.2 (0 where none is).
+            is at least the nominal / late / early level (:class:`ReachLevels`: 0.5 / 0.8 /
+            0.2 by default; 0 where none is).
         reach_s_m / reach_late_s_m / reach_early_s_m: the actor center's target arc length
             for those cells (front bumper in the cell's middle), in [0, path length].
         lane_ids: the lanes of the path.
         centerline_m: (S,2) path centerline; stations_s_m: (S,) its arc length (0 at the
             actor's projection); station_speed_limit_mps: (S,) lane speed limits (NaN: none).
-        cell_length_m: arc length of one cell.
+        cell_length_m: arc length of one cell; path_length_m: the path's arc length.
         state: the actor's state (None where the prediction has none; then the reach's
             front-bumper correction uses the default vehicle length, and ``timed`` fails).
     """
@@ -171,7 +172,21 @@ class ActorPath:
     stations_s_m: FloatArray = field(repr=False)
     station_speed_limit_mps: FloatArray = field(repr=False)
     cell_length_m: float
+    path_length_m: float
     state: ActorState | None = field(default=None, repr=False)
+
+    def reach_at(self, levels: FloatArray) -> FloatArray:
+        """The center's target arc length (G,) for reaches read at ``levels`` (G,) instead.
+
+        The same reading as ``reach_s_m`` (the last cell whose ``p_given_path`` is at least
+        the level, front bumper in its middle), e.g. to measure how the reach's levels are
+        calibrated (``lonplan evaluate-trajectories``).
+        """
+        length_m = (
+            ActorKind.VEHICLE.default_size_m[0] if self.state is None else self.state.length_m
+        )
+        cells = _last_at_least(self.p_given_path, np.asarray(levels, dtype=np.float64))
+        return _center_s(cells, self.cell_length_m, self.path_length_m, length_m)
 
     def timed(
         self,
@@ -387,14 +402,16 @@ def _branch_cells(
     return [f if f is not None else fr for f, fr in zip(found, free, strict=True)]
 
 
-def branch_tree(actor: PathOccupancy) -> BranchTree:
-    """The branch tree of an actor's path occupancy (steps 1-4 of the module docstring).
+def branch_tree(actor: PathOccupancy, levels: ReachLevels = REACH_LEVELS_DEFAULT) -> BranchTree:
+    """The branch tree of an actor's path occupancy (steps 1-5 of the module docstring).
+
+    ``levels.early`` decides which forks lie beyond the reach (step 5).
 
     Raises:
         SceneError: ``cell_valid`` is not a prefix of some path, or the cell keys do not
             form a tree (a cell with two predecessors).
     """
-    return _branch_tree(actor)[0]
+    return _branch_tree(actor, levels.early)[0]
 
 
 def _size_m(actor: PathOccupancy) -> tuple[float, float]:
@@ -411,7 +428,7 @@ def _subtree(cells: _Cells, u: int) -> IntArray:
     return np.unique(below[below >= 0])
 
 
-def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
+def _branch_tree(actor: PathOccupancy, early_level: float) -> tuple[BranchTree, _Cells, FloatArray]:
     cells, p_rm = _cells(actor)
     graph = nx.DiGraph()
     graph.add_node(SOURCE, depth=-1, p=1.0, p_raw=1.0)
@@ -464,7 +481,7 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
     roots = tuple(sorted(graph.successors(SOURCE)))
     leaves = tuple(n for n in graph.nodes if n != SOURCE and graph.out_degree(n) == 0)
     changed = int((cells.p_raw - cells.p > 1e-12).sum())
-    beyond = _forks_beyond_reach(graph, share, branch_p)
+    beyond = _forks_beyond_reach(graph, share, branch_p, early_level)
     result = BranchTree(
         actor_id=actor.actor_id,
         graph=graph,
@@ -480,12 +497,12 @@ def _branch_tree(actor: PathOccupancy) -> tuple[BranchTree, _Cells, FloatArray]:
 
 
 def _forks_beyond_reach(
-    graph: nx.DiGraph, share: dict[int, float], branch_p: dict[int, float]
+    graph: nx.DiGraph, share: dict[int, float], branch_p: dict[int, float], early_level: float
 ) -> frozenset[int]:
     """The first forks on each path whose branches are all unlikely to be reached.
 
     A fork (not the source: its roots are the actor's present lanes) is beyond the reach when
-    ``max_b p_b / Q < EARLY_LEVEL``, Q being the product of the shares entered before it.
+    ``max_b p_b / Q < early_level``, Q being the product of the shares entered before it.
     Below such a fork nothing is tested: the whole subtree is one path.
     """
     beyond: set[int] = set()
@@ -495,19 +512,23 @@ def _forks_beyond_reach(
         children = list(graph.successors(node))
         if len(children) > 1 and node != SOURCE:
             reached = max(branch_p[c] for c in children) / max(q, 1e-300)
-            if reached < EARLY_LEVEL:
+            if reached < early_level:
                 beyond.add(node)
                 continue
         stack.extend((c, q * share.get(c, 1.0)) for c in children)
     return frozenset(beyond)
 
 
-def _last_at_least(values: FloatArray, level: float) -> int:
-    hits = np.flatnonzero(values >= level - 1e-12)
-    return int(hits[-1]) if len(hits) else 0
+def _last_at_least(values: FloatArray, levels: FloatArray) -> IntArray:
+    """Per level (G,), the last index of ``values`` (N,) at least that level (0: none)."""
+    hits = values[None, :] >= np.asarray(levels, dtype=np.float64)[:, None] - 1e-12
+    last = values.shape[0] - 1 - np.argmax(hits[:, ::-1], axis=1)
+    return np.where(hits.any(axis=1), last, 0).astype(np.int64)
 
 
-def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
+def most_likely_paths(
+    actor: PathOccupancy, k: int = 3, levels: ReachLevels = REACH_LEVELS_DEFAULT
+) -> list[ActorPath]:
     """The actor's ``k`` most probable paths, most probable first (a heuristic reading).
 
     Reads the spatial occupancy prediction (per cell: occupied at some time within the
@@ -515,13 +536,15 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
     minimum along each path, branch shares at forks from the first clear cells,
     path probability = product of shares, the k best leaves by Dijkstra on -log q (the
     leaves below a fork beyond the reach merged into one path), reaches
-    at 0.5 (nominal), 0.8 (late) and 0.2 (early) of the probability given the path. It is
-    not a temporal prediction; the timing (:meth:`ActorPath.timed`) is a further model.
+    at ``levels`` of the probability given the path (0.5 nominal, 0.8 late and 0.2 early
+    by default). It is not a temporal prediction; the timing (:meth:`ActorPath.timed`) is
+    a further model.
 
     Args:
         actor: one actor's :class:`PathOccupancy` (``predict``'s output).
         k: how many paths at most (fewer where the tree has fewer readings of probability
             > 0).
+        levels: where the reaches are read (and which forks lie beyond the reach).
 
     Returns:
         Up to ``k`` :class:`ActorPath`, by decreasing probability (ties: by path index);
@@ -533,7 +556,7 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
     """
     if k < 1:
         raise ConfigError(f"k must be >= 1, got {k}")
-    tree, cells, p_rm = _branch_tree(actor)
+    tree, cells, p_rm = _branch_tree(actor, levels.early)
     if not tree.leaves:
         return []
     dist, route = nx.single_source_dijkstra(tree.graph, SOURCE, weight="weight")
@@ -557,9 +580,11 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
         for node in shared:
             if node in tree.share:
                 q[tree.branch_depth[node] :] *= tree.share[node]
-        given = p / np.maximum(q, 1e-300)
-        reach = {lvl: _last_at_least(given, lvl) for lvl in (REACH_LEVEL, LATE_LEVEL, EARLY_LEVEL)}
-        target = {lvl: _center_s(path, cell, length_m) for lvl, cell in reach.items()}
+        # Siblings' p_b can sum to more than 1 (an actor touches the cells of several
+        # lanes), so p / Q can exceed 1: it is a probability, capped there.
+        given = np.minimum(p / np.maximum(q, 1e-300), 1.0)
+        reach = _last_at_least(given, np.array([levels.nominal, levels.late, levels.early]))
+        target = _center_s(reach, path.cell_length_m, path.length_m, length_m)
         out.append(
             ActorPath(
                 actor_id=actor.actor_id,
@@ -571,17 +596,18 @@ def most_likely_paths(actor: PathOccupancy, k: int = 3) -> list[ActorPath]:
                 p=p.copy(),
                 p_given_path=given,
                 running_min_changed=int((actor.p[i, :n] - p > 1e-12).sum()),
-                reach_cell=reach[REACH_LEVEL],
-                reach_late_cell=reach[LATE_LEVEL],
-                reach_early_cell=reach[EARLY_LEVEL],
-                reach_s_m=target[REACH_LEVEL],
-                reach_late_s_m=target[LATE_LEVEL],
-                reach_early_s_m=target[EARLY_LEVEL],
+                reach_cell=int(reach[0]),
+                reach_late_cell=int(reach[1]),
+                reach_early_cell=int(reach[2]),
+                reach_s_m=float(target[0]),
+                reach_late_s_m=float(target[1]),
+                reach_early_s_m=float(target[2]),
                 lane_ids=path.lane_ids,
                 centerline_m=path.centerline_m,
                 stations_s_m=path.stations_s_m,
                 station_speed_limit_mps=path.station_speed_limit_mps,
                 cell_length_m=path.cell_length_m,
+                path_length_m=path.length_m,
                 state=actor.state,
             )
         )
@@ -621,10 +647,12 @@ def _leaf_groups(
     return groups
 
 
-def _center_s(path: LanePath, cell: int, length_m: float) -> float:
-    """Center arc length with the front bumper in the middle of ``cell``, in [0, length]."""
-    front = path.cell_length_m * (cell + 0.5)
-    return float(min(max(front - length_m / 2.0, 0.0), path.length_m))
+def _center_s(
+    cells: IntArray, cell_length_m: float, path_length_m: float, length_m: float
+) -> FloatArray:
+    """Center arc lengths (G,), in [0, path length]: front bumper mid-cell of ``cells`` (G,)."""
+    front = cell_length_m * (cells + 0.5)
+    return np.clip(front - length_m / 2.0, 0.0, path_length_m)
 
 
 __all__ = ["ActorPath", "BranchTree", "branch_tree", "most_likely_paths"]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
+from lonplan.config import ReachLevels
 from lonplan.errors import ConfigError, SceneError
 from lonplan.map import LaneMap
 from lonplan.paths import candidate_paths
@@ -264,6 +265,44 @@ def test_reaches_at_the_three_levels_with_the_front_bumper_correction() -> None:
     bus = replace(occ, state=bus_state, p=low[None, :])
     (bus_path,) = most_likely_paths(bus)
     assert bus_path.reach_s_m == 0.0
+
+
+def test_reaches_at_other_levels_and_read_at_any_level() -> None:
+    scene = _one_lane_scene()
+    p = np.concatenate([np.ones(10), np.full(5, 0.6), np.full(5, 0.3), np.full(20, 0.1)])
+    occ = _occupancy(scene, "car", 10, lambda path, shared: p.copy())
+    (path,) = most_likely_paths(occ, levels=ReachLevels(nominal=0.3, late=0.6, early=0.1))
+    assert (path.reach_late_cell, path.reach_cell, path.reach_early_cell) == (14, 19, 39)
+    assert path.reach_s_m == pytest.approx(4.8 * 19.5 - 4.5 / 2)
+    (default,) = most_likely_paths(occ)
+    levels = np.array([0.8, 0.5, 0.2, 0.05])
+    expected = [default.reach_late_s_m, default.reach_s_m, default.reach_early_s_m]
+    assert default.reach_at(levels) == pytest.approx([*expected, 4.8 * 39.5 - 4.5 / 2])
+
+
+def test_the_probability_given_the_path_is_capped_at_one() -> None:
+    """Side by side lanes both touched (p_b summing to 1.6): p / Q would reach 1.6."""
+    xy = np.stack([np.linspace(0, 10, 11), np.full(11, 1.8)], axis=1)
+    scene = scene_with(two_lane_road(), [track_along("car", xy)])
+    occ = _occupancy(scene, "car", 10, lambda path, shared: np.full(len(shared), 0.8))
+    paths = most_likely_paths(occ)
+    assert [p.probability for p in paths] == pytest.approx([0.5, 0.5])
+    assert all(p.p_given_path.max() == 1.0 and p.reach_cell == 39 for p in paths)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("0.5,0.8", "NOMINAL,LATE,EARLY"),
+        ("a,b,c", "NOMINAL,LATE,EARLY"),
+        ("0.5,0.4,0.2", "early <= nominal <= late"),
+        ("0.5,0.8,0", r"early must be in \(0, 1\]"),
+        ("0.5,nan,0.2", r"late must be in \(0, 1\]"),
+    ],
+)
+def test_bad_reach_levels(text, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        ReachLevels.parse(text)
 
 
 def test_a_far_fork_does_not_push_the_reach_past_it(fork_scene) -> None:

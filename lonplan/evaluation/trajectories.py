@@ -68,6 +68,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from lonplan.config import REACH_LEVELS_DEFAULT, ReachLevels
 from lonplan.errors import ConfigError, DataFormatError, SceneError
 from lonplan.evaluation.metrics import calibration, scene_bootstrap
 from lonplan.evaluation.runner import (
@@ -94,7 +95,7 @@ StrArray = npt.NDArray[np.str_]
 MANIFEST = "trajectories_run.json"
 RESULTS = "trajectories.json"
 PARTS = "trajectory_parts"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 TIMING_DT_S = 0.1
 """Sample spacing of LON's timed paths (interpolated at the recorded steps)."""
 CALIBRATION_BINS = 10
@@ -105,6 +106,8 @@ LATLON_TIMES_S = (3.0, 5.0, 8.0)
 LAT_THRESHOLDS_M = (1.0, 1.8, 3.0)
 LON_THRESHOLDS_M = (2.0, 3.6, 6.0)
 """Waymo Open Motion miss thresholds (lateral, longitudinal) at 3, 5 and 8 s."""
+REACH_CURVE_LEVELS = np.round(np.arange(0.025, 0.976, 0.025), 3)
+"""Levels at which the reach is also read to measure its calibration (the reach block)."""
 _EXAMPLE_STATIONS = 60
 
 
@@ -125,6 +128,7 @@ class TrajectoryEvalConfig:
         follow_tolerance_m: a recorded centre this close to a path's cells is on it.
         example_frames_per_scene: actor-frames per scene kept for the example figure.
         model_path / mtp_model_path: checkpoints (None: shipped).
+        reach_levels: where LON's reaches are read (:class:`~lonplan.config.ReachLevels`).
     """
 
     horizon_s: float = 9.0
@@ -141,9 +145,12 @@ class TrajectoryEvalConfig:
     example_frames_per_scene: int = 1
     model_path: str | None = None
     mtp_model_path: str | None = None
+    reach_levels: ReachLevels = REACH_LEVELS_DEFAULT
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
+        if isinstance(self.reach_levels, dict):  # from JSON
+            object.__setattr__(self, "reach_levels", ReachLevels(**self.reach_levels))
         for name in ("model_path", "mtp_model_path"):
             value = getattr(self, name)
             if value is not None:
@@ -441,7 +448,8 @@ class TrajectoryScores:
         reach_rank: (F,) rank (0-based) of the most probable followed path (-1: none).
         reach_true_s_m: (F,) recorded centre at ``t + H`` along that path.
         reach_s_m / reach_late_s_m / reach_early_s_m: (F,) its nominal, late (0.8) and early
-            (0.2) reaches.
+            (0.2) reaches (at the config's ``reach_levels``).
+        reach_curve_s_m: (F, G) its reach read at each of :data:`REACH_CURVE_LEVELS` (G,).
         path_frame: (Q,) frame of each scored LON path (into this object's frames).
         path_rank: (Q,) its rank (0 = most probable).
         path_probability: (Q,) its probability.
@@ -468,6 +476,7 @@ class TrajectoryScores:
     reach_s_m: FloatArray
     reach_late_s_m: FloatArray
     reach_early_s_m: FloatArray
+    reach_curve_s_m: FloatArray
     path_frame: IntArray
     path_rank: IntArray
     path_probability: FloatArray
@@ -482,6 +491,7 @@ class TrajectoryScores:
         want |= {name: (q,) for name in _PER_PATH}
         want["served"] = (m, f)
         want["final_lon_lat_m"] = (m, f, k, 2)
+        want["reach_curve_s_m"] = (f, len(REACH_CURVE_LEVELS))
         for name, shape in want.items():
             got = np.shape(getattr(self, name))
             if got != shape:
@@ -572,6 +582,7 @@ _PER_FRAME = (
     "reach_s_m",
     "reach_late_s_m",
     "reach_early_s_m",
+    "reach_curve_s_m",
 )
 _PER_MODE = ("ade_m", "fde_m", "probability", "mode_valid")
 _PER_PATH = ("path_frame", "path_rank", "path_probability", "path_followed")
@@ -656,6 +667,7 @@ class _LonFrame:
     path_followed: BoolArray  # (Q,)
     reach_rank: int
     reach: tuple[float, float, float, float]  # true, nominal, late, early
+    reach_curve: FloatArray  # (G,) at REACH_CURVE_LEVELS
     lanes: list[FloatArray]
 
 
@@ -686,7 +698,9 @@ def _lon_frame(
     actor: PathOccupancy, future_xy_m: FloatArray, at_s: FloatArray, config: TrajectoryEvalConfig
 ) -> _LonFrame | None:
     """LON's timed paths, followed flags, reach and running minimum (None: no path)."""
-    paths = most_likely_paths(actor, k=max(config.calibration_paths, config.max_modes))
+    paths = most_likely_paths(
+        actor, k=max(config.calibration_paths, config.max_modes), levels=config.reach_levels
+    )
     if not paths:
         return None
     xy: list[FloatArray] = []
@@ -716,10 +730,12 @@ def _lon_frame(
     flags = np.array([i >= 0 for i in taken], dtype=bool)
     rank = int(np.argmax(flags)) if flags.any() else -1
     reach = (0.0, 0.0, 0.0, 0.0)
+    curve = np.zeros(len(REACH_CURVE_LEVELS))
     if rank >= 0:
         ap, lane_path = scored[rank], actor.paths[taken[rank]]
         true_s = project_arc_length(lane_path.centerline_m, lane_path.stations_s_m, future_xy_m[-1])
         reach = (true_s, ap.reach_s_m, ap.reach_late_s_m, ap.reach_early_s_m)
+        curve = ap.reach_at(REACH_CURVE_LEVELS)
     lowered, cells = running_min_lowered(actor)
     return _LonFrame(
         forecast=_Forecast(np.stack(xy), np.asarray(prob, dtype=np.float64)),
@@ -729,6 +745,7 @@ def _lon_frame(
         path_followed=flags,
         reach_rank=rank,
         reach=reach,
+        reach_curve=curve,
         lanes=[_resample(p.centerline_m, _EXAMPLE_STATIONS) for p in actor.paths],
     )
 
@@ -788,6 +805,7 @@ def evaluate_scene(
     reach_valid = np.zeros(f, dtype=bool)
     reach_rank = np.full(f, -1, dtype=np.int64)
     reach = np.zeros((f, 4))
+    reach_curve = np.zeros((f, len(REACH_CURVE_LEVELS)))
     path_rows: list[tuple[int, int, float, bool]] = []
     ex_rows: dict[int, dict[str, Any]] = {}
     by_t: dict[int, list[int]] = {}
@@ -831,6 +849,7 @@ def evaluate_scene(
                             reach_valid[j] = True
                             reach_rank[j] = lon.reach_rank
                             reach[j] = lon.reach
+                            reach_curve[j] = lon.reach_curve
                 elif pred is not None:
                     raise TypeError(f"predictor {method!r} returned {type(pred).__name__}")
                 if forecast is None:
@@ -876,6 +895,7 @@ def evaluate_scene(
         reach_s_m=reach[:, 1],
         reach_late_s_m=reach[:, 2],
         reach_early_s_m=reach[:, 3],
+        reach_curve_s_m=reach_curve,
         path_frame=path_arr[:, 0].astype(np.int64),
         path_rank=path_arr[:, 1].astype(np.int64),
         path_probability=path_arr[:, 2],
@@ -1355,6 +1375,34 @@ def _reach_block(
         "share_short_of_late": float((true_s < late).mean()),
         "mean_bracket_width_m": float((early - late).mean()),
         "top_path_share": float((scores.reach_rank[sel] == 0).mean()),
+        **_level_calibration(true_s, scores.reach_curve_s_m[sel]),
+    }
+
+
+def _level_calibration(true_s_m: FloatArray, curve_s_m: FloatArray) -> dict[str, Any]:
+    """How often the recorded position lies beyond the reach read at each level.
+
+    Were the probabilities given the path calibrated, that share would equal the level
+    (:class:`~lonplan.config.ReachLevels`). ``calibrated_levels`` are the levels at which
+    the measured share is 0.5 (nominal), 0.8 (late) and 0.2 (early), interpolated on the
+    curve made monotone, and clipped to the measured levels' range.
+
+    Args:
+        true_s_m: (F,) recorded centres at the horizon along the followed paths.
+        curve_s_m: (F, G) the reaches at :data:`REACH_CURVE_LEVELS`.
+    """
+    beyond = (true_s_m[:, None] > curve_s_m + 1e-9).mean(axis=0)
+    monotone = np.maximum.accumulate(beyond) + 1e-9 * np.arange(len(beyond))
+    at = {
+        name: float(np.interp(share, monotone, REACH_CURVE_LEVELS))
+        for name, share in (("nominal", 0.5), ("late", 0.8), ("early", 0.2))
+    }
+    return {
+        "level_curve": {
+            "levels": REACH_CURVE_LEVELS.tolist(),
+            "share_beyond": beyond.tolist(),
+        },
+        "calibrated_levels": at,
     }
 
 
@@ -1564,6 +1612,19 @@ def trajectory_table(results: dict[str, Any]) -> str:
             f"{_cell(reach['signed_error_m'])} m, |error| {_cell(reach['abs_error_m'])} m, "
             f"within late..early {_cell(reach['bracket_coverage'], 3)} (beyond early "
             f"{reach['share_beyond_early']:.3f}, short of late {reach['share_short_of_late']:.3f})"
+        )
+        curve = reach["level_curve"]
+        shares = ", ".join(
+            f"{lvl:.2f}: {sh:.2f}"
+            for lvl, sh in zip(curve["levels"], curve["share_beyond"], strict=True)
+            if abs(lvl * 10 - round(lvl * 10)) < 1e-9  # every 0.1
+        )
+        cal = reach["calibrated_levels"]
+        lines.append(
+            f"reach levels: share of recorded positions beyond the reach read at a level "
+            f"(calibrated: the level) {shares}; calibrated levels nominal {cal['nominal']:.2f}, "
+            f"late {cal['late']:.2f}, early {cal['early']:.2f} "
+            f"(--reach-levels {cal['nominal']:.2f},{cal['late']:.2f},{cal['early']:.2f})"
         )
     return "\n".join(lines)
 

@@ -23,6 +23,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return _compare(args)
     if args.out is None or args.episodes is None:
         raise ConfigError("simulate needs --out DIR and --episodes N (or --compare DIR ...)")
+    from lonplan.config import ReachLevels
     from lonplan.sim.episode import SimConfig
     from lonplan.sim.runner import METRICS_FILE, parse_shard, simulate
 
@@ -36,6 +37,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         duration_s=args.duration_s,
         drivers=args.drivers,
         plan_preset=args.plan_preset,
+        reach_levels=ReachLevels.parse(args.reach_levels),
     )
     run = simulate(
         args.out,
@@ -166,6 +168,12 @@ def register(sub: Any) -> None:
     )
     sim.add_argument("--drivers", choices=["assertive", "datagen"], default="assertive")
     sim.add_argument("--plan-preset", default="default", help="planner preset")
+    sim.add_argument(
+        "--reach-levels",
+        default="0.5,0.8,0.2",
+        metavar="NOMINAL,LATE,EARLY",
+        help="levels at which LON's most likely paths' reaches are read",
+    )
     sim.add_argument("--no-strip", action="store_true", help="skip the image strip")
     sim.add_argument(
         "--inputs-cache",

@@ -34,6 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from lonplan.config import REACH_LEVELS_DEFAULT, ReachLevels
 from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray
 from lonplan.scene import Scene
@@ -258,6 +259,7 @@ class PlannerDriver(Driver):
         costmap_size_m: grid side.
         costmap_ahead_m: grid centre ahead of the SDV.
         mc_samples: Monte Carlo samples per mixture.
+        reach_levels: where LON's most likely paths' reaches are read.
     """
 
     name = "planner"
@@ -269,6 +271,7 @@ class PlannerDriver(Driver):
         costmap_size_m: float = 160.0,
         costmap_ahead_m: float = 30.0,
         mc_samples: int = 100,
+        reach_levels: ReachLevels = REACH_LEVELS_DEFAULT,
     ) -> None:
         from lonplan.planning import PLAN_PRESETS, Planner
 
@@ -282,6 +285,7 @@ class PlannerDriver(Driver):
         self.costmap_size_m = float(costmap_size_m)
         self.costmap_ahead_m = float(costmap_ahead_m)
         self.mc_samples = int(mc_samples)
+        self.reach_levels = reach_levels
         self._predictor: Any = None
 
     def start(self, world: SumoWorld) -> None:
@@ -325,6 +329,7 @@ class PlannerDriver(Driver):
                 predictor=self._predictor,
                 spec=spec,
                 mc_samples=self.mc_samples,
+                reach_levels=self.reach_levels,
             )
             if self.predictor_name == "oracle":
                 timed = self._predictor.timed(scene, t, horizon_s=horizon_s)
@@ -399,6 +404,7 @@ def make_driver(
     costmap_size_m: float = 160.0,
     costmap_ahead_m: float = 30.0,
     mc_samples: int = 100,
+    reach_levels: ReachLevels = REACH_LEVELS_DEFAULT,
 ) -> Driver:
     """The driver for a ``--predictor`` value (the cost-map settings go to the planner)."""
     if predictor == "sumo":
@@ -407,4 +413,6 @@ def make_driver(
         return ConstantSpeedDriver()
     if predictor not in DRIVER_NAMES:
         raise ConfigError(f"unknown predictor {predictor!r}; expected one of {list(DRIVER_NAMES)}")
-    return PlannerDriver(predictor, preset, costmap_size_m, costmap_ahead_m, mc_samples)
+    return PlannerDriver(
+        predictor, preset, costmap_size_m, costmap_ahead_m, mc_samples, reach_levels
+    )

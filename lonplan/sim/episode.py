@@ -44,11 +44,12 @@ import tempfile
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lonplan.config import REACH_LEVELS_DEFAULT, ReachLevels
 from lonplan.datagen.networks import check_network, network_for_scene
 from lonplan.datagen.traffic import STEP_S
 from lonplan.errors import ConfigError, MapWarning, SimulationError
@@ -138,6 +139,7 @@ class SimConfig:
         costmap_size_m: side of the cost map's square grid (0.5 m cells).
         costmap_ahead_m: the grid's center lies this far ahead of the SDV.
         mc_samples: Monte Carlo samples per trajectory mixture in the cost map.
+        reach_levels: where LON's most likely paths' reaches are read (the cost map's).
         ttc_horizon_s: TTC look-ahead.
         near_miss_ttc_s: a near miss is a TTC below this.
         comfort: comfort bounds (nuPlan's).
@@ -167,6 +169,7 @@ class SimConfig:
     costmap_size_m: float = 160.0
     costmap_ahead_m: float = 30.0
     mc_samples: int = 100
+    reach_levels: ReachLevels = REACH_LEVELS_DEFAULT
     ttc_horizon_s: float = 3.0
     near_miss_ttc_s: float = 1.5
     comfort: ComfortBounds = field(default=NUPLAN_COMFORT)
@@ -254,6 +257,7 @@ class SimConfig:
             costmap_size_m=self.costmap_size_m,
             costmap_ahead_m=self.costmap_ahead_m,
             mc_samples=self.mc_samples,
+            reach_levels=asdict(self.reach_levels),
             ttc_horizon_s=self.ttc_horizon_s,
             near_miss_ttc_s=self.near_miss_ttc_s,
         )
@@ -457,6 +461,7 @@ def _run(
             config.costmap_size_m,
             config.costmap_ahead_m,
             config.mc_samples,
+            config.reach_levels,
         )
     kinds = {t.type_id: t.kind for t in inputs.types}
     api, _ = sumo_api()

@@ -10,13 +10,16 @@ import numpy as np
 import pytest
 import shapely
 
+from lonplan.config import ReachLevels
 from lonplan.errors import ConfigError, DataFormatError
 from lonplan.evaluation.trajectories import (
     MANIFEST,
     PARTS,
+    REACH_CURVE_LEVELS,
     RESULTS,
     TrajectoryEvalConfig,
     TrajectoryScores,
+    _level_calibration,
     aggregate,
     displacement_errors,
     evaluate_scene,
@@ -357,6 +360,39 @@ def test_scores_concatenate_and_select_keep_the_paths():
     np.testing.assert_array_equal(again.ade_m, both.ade_m)
 
 
+@pytest.mark.parametrize(
+    ("shift_m", "expected"),
+    [(0.0, (0.5, 0.8, 0.2)), (20.0, (0.3, 0.6, REACH_CURVE_LEVELS[0]))],
+    ids=["calibrated", "reach-20-m-short"],
+)
+def test_reach_levels_calibration_from_the_share_beyond(shift_m, expected):
+    """Reach at level x = 100 (1 - x) m; recorded positions uniform on [shift, shift + 100]."""
+    true_s = np.linspace(0.0, 100.0, 2001) + shift_m
+    curve = np.broadcast_to(
+        100.0 * (1.0 - REACH_CURVE_LEVELS), (len(true_s), len(REACH_CURVE_LEVELS))
+    )
+    block = _level_calibration(true_s, curve)
+    beyond = np.asarray(block["level_curve"]["share_beyond"])
+    np.testing.assert_allclose(
+        beyond, np.minimum(REACH_CURVE_LEVELS + shift_m / 100.0, 1.0), atol=1e-3
+    )
+    cal = block["calibrated_levels"]
+    assert (cal["nominal"], cal["late"], cal["early"]) == pytest.approx(expected, abs=2e-3)
+
+
+def test_the_fork_part_reads_the_reach_at_every_curve_level():
+    part, config = _fork_part(100.0, 9.0)
+    s = part.scores
+    assert s.reach_curve_s_m.shape == (1, len(REACH_CURVE_LEVELS))
+    assert np.all(np.diff(s.reach_curve_s_m[0]) <= 1e-9)  # higher levels: nearer reaches
+    at = {float(lvl): s.reach_curve_s_m[0, i] for i, lvl in enumerate(REACH_CURVE_LEVELS)}
+    assert (at[0.5], at[0.8], at[0.2]) == pytest.approx(
+        (s.reach_s_m[0], s.reach_late_s_m[0], s.reach_early_s_m[0])
+    )
+    reach = summarize(s, config, num_resamples=RESAMPLES)["reach"]
+    assert set(reach["calibrated_levels"]) == {"nominal", "late", "early"}
+
+
 def test_config_checks():
     with pytest.raises(ConfigError, match="unknown"):
         TrajectoryEvalConfig(methods=("lon", "nope"))
@@ -366,6 +402,8 @@ def test_config_checks():
     assert TrajectoryEvalConfig.from_json(cfg.to_json()) == cfg
     with pytest.raises(ConfigError, match="does not exist"):
         evaluate_trajectories("nowhere", "nowhere_out", cfg, progress=False)
+    levels = TrajectoryEvalConfig(reach_levels=ReachLevels(0.3, 0.6, 0.1))
+    assert TrajectoryEvalConfig.from_json(json.loads(json.dumps(levels.to_json()))) == levels
 
 
 def test_cli_end_to_end(quick, tmp_path, capsys):
