@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import shapely
 
-from lonplan.config import UKF_DEFAULT
+from lonplan.config import UKF_DEFAULT, ReachLevels
 from lonplan.costmap import (
     CostMap,
     actor_layers,
@@ -141,6 +141,17 @@ def test_time_bins_move_the_car_ahead_along_its_lane(road_scene, predictions):
         i = int(np.argmin(np.abs(best.t_s - (b + 0.5))))
         row, col = spec.cell_of(best.xy_m[i])[0]
         assert layers.occupancy_by_time[b, row, col] >= best.probability - 1e-9
+
+
+def test_the_reach_levels_reach_the_timed_paths(predictions):
+    """Lower levels read farther reaches: the nominal trajectories end no nearer."""
+    spec = GridSpec.world_aligned([150.0, 1.8], (200.0, 20.0), 0.5)
+    design = actor_layers(spec, predictions["ahead"]).trajectories
+    far = ReachLevels(nominal=0.05, late=0.1, early=0.05)
+    farther = actor_layers(spec, predictions["ahead"], reach_levels=far).trajectories
+    assert len(farther) == len(design)
+    ends = [(a.s_m[-1], b.s_m[-1]) for a, b in zip(design, farther, strict=True)]
+    assert all(b >= a - 1e-6 for a, b in ends) and any(b > a + 1.0 for a, b in ends)
 
 
 def test_results_repeat_with_the_seed(road_scene, lon_map):

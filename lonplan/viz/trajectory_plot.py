@@ -7,6 +7,9 @@ From ``DIR/trajectories.json`` and the examples kept in ``DIR/trajectory_parts``
   of followed paths against the mean predicted path probability, per bin), per path and
   with a frame's followed paths merged into one exclusive event, ECE in the legend; the
   number of paths per bin below.
+- ``trajectory_reach_levels.png``: calibration of LON's reach (share of recorded positions
+  beyond the reach read at each level of the probability given the path, against the
+  level), with the run's levels and the calibrated ones marked.
 - ``trajectory_examples.png``: a few actor-frames in the actor's frame (the actor at the
   origin facing +x): LON's candidate path centerlines (grey), the recorded history (dashed)
   and future (black), LON's timed most likely paths, MTP's modes and the one-mode
@@ -36,6 +39,7 @@ from lonplan.viz.scene_plot import save_figure
 
 RELIABILITY = "trajectory_reliability.png"
 EXAMPLES = "trajectory_examples.png"
+REACH_LEVELS = "trajectory_reach_levels.png"
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
@@ -197,6 +201,39 @@ def plot_examples(parts: Sequence[TrajectoryPart], count: int = 4) -> Figure:
     return fig
 
 
+def plot_reach_levels(results: dict[str, Any]) -> Figure | None:
+    """Share of recorded positions beyond the reach read at each level (None: no reach)."""
+    reach = results.get("reach")
+    if not reach or "level_curve" not in reach:
+        return None
+    fig = _figure(5.0, 4.5)
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1], color="black", linewidth=0.8, linestyle="--", label="calibrated")
+    curve = reach["level_curve"]
+    ax.plot(curve["levels"], curve["share_beyond"], color="tab:blue", marker="o", markersize=3)
+    used = (results.get("config") or {}).get("reach_levels") or {}
+    cal = reach["calibrated_levels"]
+    for name, marker in (("early", "<"), ("nominal", "o"), ("late", ">")):
+        target = {"early": 0.2, "nominal": 0.5, "late": 0.8}[name]
+        ax.plot([cal[name]], [target], marker=marker, color="tab:red", linestyle="none")
+        if name in used:
+            ax.axvline(used[name], color="tab:gray", linewidth=0.8, linestyle=":")
+    ax.plot([], [], color="tab:red", marker="o", linestyle="none", label="calibrated levels")
+    ax.plot([], [], color="tab:gray", linestyle=":", label="this run's levels")
+    ax.set_xlabel("level of p given the path at which the reach is read")
+    ax.set_ylabel("share of recorded positions beyond it")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(
+        f"Reach levels, {results.get('horizon_s', math.nan):g} s, "
+        f"{reach['n_actor_frames']} actor-frames",
+        fontsize=10,
+    )
+    return fig
+
+
 def save_trajectory_figures(
     out_dir: str | os.PathLike[str], results: dict[str, Any] | None = None, count: int = 4
 ) -> list[Path]:
@@ -214,6 +251,9 @@ def save_trajectory_figures(
         except (OSError, ValueError) as exc:
             raise DataFormatError(f"{out / RESULTS}: no readable results ({exc})") from exc
     written = [save_figure(plot_branch_reliability(results), out / RELIABILITY)]
+    levels = plot_reach_levels(results)
+    if levels is not None:
+        written.append(save_figure(levels, out / REACH_LEVELS))
     parts = load_parts(out)
     if any(len(p.examples.frame) for p in parts):
         written.append(save_figure(plot_examples(parts, count), out / EXAMPLES))
@@ -222,9 +262,11 @@ def save_trajectory_figures(
 
 __all__ = [
     "EXAMPLES",
+    "REACH_LEVELS",
     "RELIABILITY",
     "choose_examples",
     "plot_branch_reliability",
     "plot_examples",
+    "plot_reach_levels",
     "save_trajectory_figures",
 ]

@@ -42,6 +42,7 @@ from lonplan.predictors.registry import (
     TruthPredictor,
 )
 from lonplan.search import branch_tree
+from lonplan.viz.trajectory_plot import plot_reach_levels
 from tests.synthetic import fork_map, scene_with, track_along
 
 RESAMPLES = 100
@@ -389,8 +390,11 @@ def test_the_fork_part_reads_the_reach_at_every_curve_level():
     assert (at[0.5], at[0.8], at[0.2]) == pytest.approx(
         (s.reach_s_m[0], s.reach_late_s_m[0], s.reach_early_s_m[0])
     )
-    reach = summarize(s, config, num_resamples=RESAMPLES)["reach"]
-    assert set(reach["calibrated_levels"]) == {"nominal", "late", "early"}
+    results = summarize(s, config, num_resamples=RESAMPLES)
+    assert set(results["reach"]["calibrated_levels"]) == {"nominal", "late", "early"}
+    fig = plot_reach_levels(results)
+    assert fig is not None and len(fig.axes[0].lines) >= 5  # diagonal, curve, 3 levels
+    assert plot_reach_levels({"reach": None}) is None
 
 
 def test_config_checks():

@@ -3,6 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from lonplan.config import ReachLevels
 from lonplan.errors import ConfigError
 from lonplan.sim.episode import SimConfig
 from lonplan.sim.metrics import EPISODE_KEYS, episode_metrics
@@ -18,6 +19,17 @@ def test_config_checks():
         SimConfig(network="ring")
     assert SimConfig().plan_every_steps == 2  # 5 Hz
     assert SimConfig(network="mixed").episode_id(4) == "spider-0-00004"
+
+
+def test_the_reach_levels_go_to_the_settings_and_the_planner():
+    from lonplan.sim.drivers import make_driver
+
+    levels = ReachLevels.parse("0.3,0.85,0.05")
+    config = SimConfig(predictor="lon", reach_levels=levels)
+    assert config.to_json()["reach_levels"] == {"nominal": 0.3, "late": 0.85, "early": 0.05}
+    assert config.traffic_key() == SimConfig().traffic_key()  # compared with the design's
+    driver = make_driver("lon", reach_levels=levels)
+    assert driver.reach_levels == levels  # type: ignore[attr-defined]
 
 
 def test_sumo_reference_episode(sumo_trace):
