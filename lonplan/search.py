@@ -182,11 +182,8 @@ class ActorPath:
         the level, front bumper in its middle), e.g. to measure how the reach's levels are
         calibrated (``lonplan evaluate-trajectories``).
         """
-        length_m = (
-            ActorKind.VEHICLE.default_size_m[0] if self.state is None else self.state.length_m
-        )
         cells = _last_at_least(self.p_given_path, np.asarray(levels, dtype=np.float64))
-        return _center_s(cells, self.cell_length_m, self.path_length_m, length_m)
+        return _center_s(cells, self.cell_length_m, self.path_length_m, _size_m(self.state)[0])
 
     def timed(
         self,
@@ -414,11 +411,11 @@ def branch_tree(actor: PathOccupancy, levels: ReachLevels = REACH_LEVELS_DEFAULT
     return _branch_tree(actor, levels.early)[0]
 
 
-def _size_m(actor: PathOccupancy) -> tuple[float, float]:
+def _size_m(state: ActorState | None) -> tuple[float, float]:
     """The actor's (length, width); a car's default where the prediction has no state."""
-    if actor.state is None:
+    if state is None:
         return ActorKind.VEHICLE.default_size_m
-    return actor.state.length_m, actor.state.width_m
+    return state.length_m, state.width_m
 
 
 def _subtree(cells: _Cells, u: int) -> IntArray:
@@ -446,7 +443,7 @@ def _branch_tree(actor: PathOccupancy, early_level: float) -> tuple[BranchTree, 
                 )
             graph.add_edge(a, b, weight=0.0)
     index_of = {int(k): u for u, k in enumerate(cells.keys)}
-    margin_m = 0.5 * math.hypot(*_size_m(actor))  # how far past its lane an actor touches
+    margin_m = 0.5 * math.hypot(*_size_m(actor.state))  # how far past its lane an actor touches
     tree = shapely.STRtree(cells.polygons) if len(cells.polygons) else None
     share: dict[int, float] = {}
     branch_depth: dict[int, int] = {}
@@ -560,7 +557,7 @@ def most_likely_paths(
     if not tree.leaves:
         return []
     dist, route = nx.single_source_dijkstra(tree.graph, SOURCE, weight="weight")
-    length_m = _size_m(actor)[0]
+    length_m = _size_m(actor.state)[0]
     end_of: dict[int, list[int]] = {}
     for i, row in enumerate(cells.rows):
         if len(row):

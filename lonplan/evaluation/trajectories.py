@@ -34,7 +34,10 @@ reading is as a forecast, on the same actor-frames as the grid evaluation
   computed here the same way from the prediction, without building the tree twice).
 - **Reach.** On the most probable path the actor followed: where the recorded centre is at
   ``t + H`` along the path (projection on the centerline) against the nominal reach and the
-  late / early brackets (coverage = late <= truth <= early).
+  late / early brackets (coverage = late <= truth <= early); and the share of frames whose
+  recorded position lies beyond the reach read at each of :data:`REACH_CURVE_LEVELS` (were
+  the probabilities given the path calibrated, it would equal the level), with the levels
+  at which it is 0.5, 0.8 and 0.2 (``calibrated_levels``, for ``--reach-levels``).
 
 Means carry 95 % scene-bootstrap intervals
 (:func:`~lonplan.evaluation.metrics.scene_bootstrap`; frames 0.1 s apart are not
@@ -447,8 +450,8 @@ class TrajectoryScores:
         reach_valid: (F,) LON followed-path reach measured.
         reach_rank: (F,) rank (0-based) of the most probable followed path (-1: none).
         reach_true_s_m: (F,) recorded centre at ``t + H`` along that path.
-        reach_s_m / reach_late_s_m / reach_early_s_m: (F,) its nominal, late (0.8) and early
-            (0.2) reaches (at the config's ``reach_levels``).
+        reach_s_m / reach_late_s_m / reach_early_s_m: (F,) its nominal, late and early
+            reaches (at the config's ``reach_levels``: 0.5 / 0.8 / 0.2 by default).
         reach_curve_s_m: (F, G) its reach read at each of :data:`REACH_CURVE_LEVELS` (G,).
         path_frame: (Q,) frame of each scored LON path (into this object's frames).
         path_rank: (Q,) its rank (0 = most probable).
