@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from lonplan.datagen.traffic import STEP_S
+from lonplan.errors import ConfigError
 from lonplan.sim.comfort import CHANNELS, comfort_signals
 from lonplan.sim.episode import EpisodeTrace, SimConfig
 
@@ -472,6 +473,8 @@ def compare(
         return {"baseline": baseline, "episodes": [], "metrics": {}}
     names = list(runs)
     base = baseline if baseline is not None else names[0]
+    if base not in runs:
+        raise ConfigError(f"baseline {base!r} is none of the compared runs {names}")
     by_id = {name: {e["episode_id"]: e for e in eps} for name, eps in runs.items()}
     common = sorted(set.intersection(*(set(v) for v in by_id.values())))
     out: dict[str, Any] = {"baseline": base, "episodes": common, "metrics": {}}

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from lonplan.cli import main
+from lonplan.errors import ConfigError
 from lonplan.sim.metrics import (
     COMPARE_METRICS,
     METRICS_FORMAT_VERSION,
@@ -81,6 +82,8 @@ def test_compare_pairs_common_episodes_and_prints_a_table():
     table = compare_table(result)
     assert "lon" in table and "cv" in table
     assert all(m.name in table for m in COMPARE_METRICS)
+    with pytest.raises(ConfigError, match=r"baseline 'lon:old' is none of .*'lon', 'cv'"):
+        compare(runs, baseline="lon:old", num_resamples=10)
 
 
 def test_cli_compare(tmp_path, capsys):
