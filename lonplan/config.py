@@ -586,4 +586,5 @@ REACH_LEVELS_SIM = ReachLevels(nominal=0.30, late=0.85, early=0.05)
 ``lonplan data generate --seed 3000 --network mixed``, 370 actor-frames): the recorded position
 lies beyond the reach read at 0.30 / 0.85 / 0.05 in 50 / 80 / 20 % of the frames. On held-out
 scenes they gave the brackets 68 % coverage (41 % at the design's levels; README). Not the
-default: the closed-loop comparisons ran at the design's levels."""
+default: in closed loop (spider and grid) they cost the LON-fed planner 1.3 and 2.6 m of
+progress, since its footprints span the wider bracket (README)."""
