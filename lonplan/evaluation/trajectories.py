@@ -152,8 +152,6 @@ class TrajectoryEvalConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
-        if isinstance(self.reach_levels, dict):  # from JSON
-            object.__setattr__(self, "reach_levels", ReachLevels(**self.reach_levels))
         for name in ("model_path", "mtp_model_path"):
             value = getattr(self, name)
             if value is not None:
@@ -203,6 +201,8 @@ class TrajectoryEvalConfig:
             raise DataFormatError(f"trajectory evaluation settings have unknown fields {unknown}")
         values = dict(data)
         values["methods"] = tuple(values.get("methods", cls.methods))
+        if "reach_levels" in values:
+            values["reach_levels"] = ReachLevels(**values["reach_levels"])
         return cls(**values)
 
     def predictor_kwargs(self, name: str) -> dict[str, Any]:
@@ -1396,9 +1396,10 @@ def _level_calibration(true_s_m: FloatArray, curve_s_m: FloatArray) -> dict[str,
     """
     beyond = (true_s_m[:, None] > curve_s_m + 1e-9).mean(axis=0)
     monotone = np.maximum.accumulate(beyond) + 1e-9 * np.arange(len(beyond))
+    # The design's levels are the shares each reading is meant to have beyond it.
     at = {
         name: float(np.interp(share, monotone, REACH_CURVE_LEVELS))
-        for name, share in (("nominal", 0.5), ("late", 0.8), ("early", 0.2))
+        for name, share in asdict(REACH_LEVELS_DEFAULT).items()
     }
     return {
         "level_curve": {

@@ -178,11 +178,21 @@ def plot_likelihood_and_modes(metrics: dict[str, Any]) -> Figure:
     return fig
 
 
+def calibration_axes(ax: Axes, xlabel: str, ylabel: str) -> None:
+    """The unit square of a reliability diagram: the diagonal, the labels, limits and grid."""
+    ax.plot([0, 1], [0, 1], color="black", linewidth=0.8, linestyle="--", label="calibrated")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+
+
 def plot_reliability(metrics: dict[str, Any]) -> Figure:
     """Reliability diagram of the pooled cells per method, ECE in the legend."""
     fig = _figure(5.5, 5.0)
     ax = fig.subplots()
-    ax.plot([0, 1], [0, 1], color="black", linewidth=0.8, linestyle="--", label="calibrated")
+    calibration_axes(ax, "mean predicted probability", "observed frequency")
     for name in _ordered(list(metrics["methods"])):
         entry = metrics["methods"][name]
         rel = entry["reliability"]
@@ -193,12 +203,7 @@ def plot_reliability(metrics: dict[str, Any]) -> Figure:
         ece = (entry.get("ece") or {}).get("mean")
         label = SHORT_LABELS.get(name, name) + (f" (ECE {ece:.4f})" if ece is not None else "")
         ax.plot(x, y, color=_color(name), marker="o", markersize=3, label=label)
-    ax.set_xlabel("mean predicted probability")
-    ax.set_ylabel("observed frequency")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
     ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig
 
@@ -233,6 +238,7 @@ __all__ = [
     "FIGURE5",
     "FIGURE6",
     "RELIABILITY",
+    "calibration_axes",
     "choose_heatmap_frames",
     "plot_heatmaps",
     "plot_likelihood_and_modes",

@@ -32,9 +32,10 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from lonplan.config import REACH_LEVELS_DEFAULT
 from lonplan.errors import DataFormatError
 from lonplan.evaluation.trajectories import RESULTS, TrajectoryPart, load_parts
-from lonplan.viz.evaluation_plot import METHOD_COLORS, SHORT_LABELS
+from lonplan.viz.evaluation_plot import METHOD_COLORS, SHORT_LABELS, calibration_axes
 from lonplan.viz.scene_plot import save_figure
 
 RELIABILITY = "trajectory_reliability.png"
@@ -52,7 +53,7 @@ def plot_branch_reliability(results: dict[str, Any]) -> Figure:
     """Reliability of LON's branch probabilities (per path and as exclusive events)."""
     fig = _figure(5.5, 6.5)
     ax, bars = fig.subplots(2, 1, height_ratios=(3, 1), sharex=True)
-    ax.plot([0, 1], [0, 1], color="black", linewidth=0.8, linestyle="--", label="calibrated")
+    calibration_axes(ax, "", "share of paths followed")
     cal = results.get("branch_calibration") or {}
     styles = (
         ("per path", cal, "tab:blue", "o"),
@@ -77,10 +78,6 @@ def plot_branch_reliability(results: dict[str, Any]) -> Figure:
         bars.bar(centers + offset, count, width=width, color=color, alpha=0.7)
     if width == 0.0:
         ax.text(0.5, 0.5, "no LON paths scored", ha="center", va="center")
-    ax.set_ylabel("share of paths followed")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
     ax.set_title(f"Branch probabilities, {results.get('horizon_s', math.nan):g} s", fontsize=10)
     bars.set_xlabel("predicted path probability")
@@ -208,23 +205,23 @@ def plot_reach_levels(results: dict[str, Any]) -> Figure | None:
         return None
     fig = _figure(5.0, 4.5)
     ax = fig.subplots()
-    ax.plot([0, 1], [0, 1], color="black", linewidth=0.8, linestyle="--", label="calibrated")
+    calibration_axes(
+        ax,
+        "level of p given the path at which the reach is read",
+        "share of recorded positions beyond it",
+    )
     curve = reach["level_curve"]
     ax.plot(curve["levels"], curve["share_beyond"], color="tab:blue", marker="o", markersize=3)
     used = (results.get("config") or {}).get("reach_levels") or {}
     cal = reach["calibrated_levels"]
     for name, marker in (("early", "<"), ("nominal", "o"), ("late", ">")):
-        target = {"early": 0.2, "nominal": 0.5, "late": 0.8}[name]
+        # calibrated: the share beyond equals the design's level (evaluation.trajectories)
+        target = getattr(REACH_LEVELS_DEFAULT, name)
         ax.plot([cal[name]], [target], marker=marker, color="tab:red", linestyle="none")
         if name in used:
             ax.axvline(used[name], color="tab:gray", linewidth=0.8, linestyle=":")
     ax.plot([], [], color="tab:red", marker="o", linestyle="none", label="calibrated levels")
     ax.plot([], [], color="tab:gray", linestyle=":", label="this run's levels")
-    ax.set_xlabel("level of p given the path at which the reach is read")
-    ax.set_ylabel("share of recorded positions beyond it")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
     ax.set_title(
         f"Reach levels, {results.get('horizon_s', math.nan):g} s, "

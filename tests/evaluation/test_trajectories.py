@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -253,7 +254,7 @@ CFG = TrajectoryEvalConfig(
     max_frames_per_scene=2,
     max_sdv_distance_m=1e6,
 )
-QUICK = TrajectoryEvalConfig(**{**CFG.to_json(), "methods": ("ukf", "cv", "truth")})
+QUICK = replace(CFG, methods=("ukf", "cv", "truth"))
 RESULT_KEYS = {
     "format",
     "config",
@@ -289,7 +290,7 @@ def quick(tiny_scenes, tmp_path_factory):
 
 
 def test_runner_writes_every_key_with_lon_and_mtp(tiny_scenes, tiny_mtp, tmp_path):
-    config = TrajectoryEvalConfig(**{**CFG.to_json(), "mtp_model_path": str(tiny_mtp[0])})
+    config = replace(CFG, mtp_model_path=str(tiny_mtp[0]))
     run = _run(tiny_scenes, tmp_path, config)
     assert run.results is not None and not run.missing and len(run.computed) == 3
     results = json.loads((tmp_path / RESULTS).read_text())
@@ -345,7 +346,7 @@ def test_resume_recomputes_only_the_missing_part(quick, tmp_path):
         aggregate(tmp_path / "a")
     shutil.copy(out / PARTS / "grid-3-00001.npz", tmp_path / "a" / PARTS)
     assert aggregate(tmp_path / "a", num_resamples=RESAMPLES) == run.results
-    other = TrajectoryEvalConfig(**{**QUICK.to_json(), "miss_threshold_m": 1.0})
+    other = replace(QUICK, miss_threshold_m=1.0)
     with pytest.raises(ConfigError, match="other settings"):
         _run(source, out, other)
 
