@@ -308,6 +308,18 @@ def _build_paths(
     ]
 
 
+def lane_starts(
+    station_lane_index: IntArray, stations_s_m: FloatArray, num_lanes: int
+) -> FloatArray:
+    """(num_lanes,) arc length of the first station on each lane of a lane sequence.
+
+    ``station_lane_index`` (S,): the lane of each station, non-decreasing; a lane without a
+    station (past the stations' end) gets the last station's arc length.
+    """
+    first = np.searchsorted(station_lane_index, np.arange(num_lanes))
+    return np.asarray(stations_s_m, dtype=np.float64)[np.minimum(first, len(stations_s_m) - 1)]
+
+
 def _cell_polygons(vertices: FloatArray, valid: npt.NDArray[np.bool_]) -> npt.NDArray[np.object_]:
     """(P,K) cell polygons of all paths at once from (P,K,V,2) vertices; empty where invalid.
 

@@ -56,6 +56,7 @@ Shapes: P paths, K cells per path, N cells along one path (its valid ones), S st
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -68,6 +69,7 @@ import shapely
 from lonplan.config import REACH_LEVELS_DEFAULT, TIMING_DEFAULT, ReachLevels, TimingConfig
 from lonplan.errors import ConfigError, SceneError
 from lonplan.geometry import FloatArray
+from lonplan.paths import LanePath, lane_starts
 from lonplan.predictors.path_occupancy import ActorState, PathOccupancy
 from lonplan.scene import ActorKind
 from lonplan.timing import TimedTrajectory, time_along
@@ -144,7 +146,8 @@ class ActorPath:
             0.2 by default; 0 where none is).
         reach_s_m / reach_late_s_m / reach_early_s_m: the actor center's target arc length
             for those cells (front bumper in the cell's middle), in [0, path length].
-        lane_ids: the lanes of the path.
+        lane_ids: the lanes of the path; lane_start_s_m: (L,) the arc length where each
+            begins (<= 0 for the first).
         centerline_m: (S,2) path centerline; stations_s_m: (S,) its arc length (0 at the
             actor's projection); station_speed_limit_mps: (S,) lane speed limits (NaN: none).
         cell_length_m: arc length of one cell; path_length_m: the path's arc length.
@@ -168,6 +171,7 @@ class ActorPath:
     reach_late_s_m: float
     reach_early_s_m: float
     lane_ids: tuple[str, ...]
+    lane_start_s_m: FloatArray = field(repr=False)
     centerline_m: FloatArray = field(repr=False)
     stations_s_m: FloatArray = field(repr=False)
     station_speed_limit_mps: FloatArray = field(repr=False)
@@ -211,7 +215,7 @@ class ActorPath:
                 f"actor {self.actor_id!r}: the prediction carries no ActorState, so its "
                 "paths cannot be timed (PathOccupancy.state is None)"
             )
-        return time_along(
+        traj = time_along(
             self.centerline_m,
             self.stations_s_m,
             self.state,
@@ -226,6 +230,7 @@ class ActorPath:
             dt_s=dt_s,
             config=config,
         )
+        return dataclasses.replace(traj, lane_ids=self.lane_ids, lane_start_s_m=self.lane_start_s_m)
 
 
 @dataclass(frozen=True)
@@ -600,6 +605,7 @@ def most_likely_paths(
                 reach_late_s_m=float(target[1]),
                 reach_early_s_m=float(target[2]),
                 lane_ids=path.lane_ids,
+                lane_start_s_m=_lane_starts(path),
                 centerline_m=path.centerline_m,
                 stations_s_m=path.stations_s_m,
                 station_speed_limit_mps=path.station_speed_limit_mps,
@@ -609,6 +615,13 @@ def most_likely_paths(
             )
         )
     return out
+
+
+def _lane_starts(path: LanePath) -> FloatArray:
+    """(L,) arc length where each of the path's lanes begins (the first: behind the actor)."""
+    starts = lane_starts(path.station_lane_index, path.stations_s_m, len(path.lane_ids))
+    starts[0] = -path.start_s_m
+    return starts
 
 
 def _leaf_groups(

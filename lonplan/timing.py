@@ -80,6 +80,10 @@ class TimedTrajectory:
         target_s_m: the target arc length (from now) the profile was asked to reach, NaN
             where it was not built by :func:`time_along`.
         speed_cap_mps: the speed cap used (inf where not built by :func:`time_along`).
+        lane_ids: the lanes of the path, where it follows a map's lanes (empty otherwise);
+            the planner reads the actor's right of way at junctions from them.
+        lane_start_s_m: (len(lane_ids),) arc length (from now, as ``s_m``) where each lane
+            begins: <= 0 for the lane the actor is on.
     """
 
     actor_id: str
@@ -97,10 +101,20 @@ class TimedTrajectory:
     reach_clamped: bool = False
     target_s_m: float = math.nan
     speed_cap_mps: float = math.inf
+    lane_ids: tuple[str, ...] = ()
+    lane_start_s_m: FloatArray = field(default_factory=lambda: np.empty(0), repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
         where = f"TimedTrajectory of {self.actor_id!r}"
+        starts = np.asarray(self.lane_start_s_m, dtype=np.float64)
+        if starts.shape != (len(self.lane_ids),) or not np.isfinite(starts).all():
+            raise ValueError(
+                f"{where}: lane_start_s_m must be {len(self.lane_ids)} finite values (one per "
+                f"lane id), got shape {starts.shape}"
+            )
+        object.__setattr__(self, "lane_ids", tuple(self.lane_ids))
+        object.__setattr__(self, "lane_start_s_m", starts)
         for name, shape in (
             ("t_s", (n,)),
             ("s_m", (n,)),

@@ -341,6 +341,19 @@ def test_timed_paths_order_early_nominal_late(fork_scene) -> None:
     np.testing.assert_allclose(shorter.s_m, timed.s_m[:31], atol=1e-9)
 
 
+def test_paths_and_their_timing_carry_where_each_lane_begins(fork_scene) -> None:
+    """The car is 10 m along lane A (50 m long): A begins 10 m behind it, B and C 40 m on."""
+    occ = _occupancy(fork_scene, "car", 10, _fork_p(0.7, 0.3))
+    for path in most_likely_paths(occ, k=2):
+        assert path.lane_ids[0] == "A" and path.lane_ids[1] in ("B", "C")
+        np.testing.assert_allclose(path.lane_start_s_m[:2], [-10.0, 40.0], atol=1.01)
+        timed = path.timed()
+        assert timed.lane_ids == path.lane_ids
+        np.testing.assert_array_equal(timed.lane_start_s_m, path.lane_start_s_m)
+    with pytest.raises(ValueError, match="lane_start_s_m"):
+        replace(timed, lane_start_s_m=np.zeros(len(timed.lane_ids) + 1))
+
+
 def test_bad_inputs() -> None:
     scene = _one_lane_scene()
     occ = _occupancy(scene, "car", 10, lambda path, shared: np.ones(40), state=False)

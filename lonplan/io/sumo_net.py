@@ -12,6 +12,10 @@ Mapping:
   lane's own connection leads to the next internal lane or to the target lane. Predecessors
   are the inverse. A skipped lane (a sidewalk, or an internal lane too short to have two
   distinct points) is spliced out: its predecessors lead to its successors.
+- Right of way: the via lane of each connection into a junction gets ``yields_to``, the via
+  lanes of the links that its link must give way to, from the junction's ``<request>``
+  responses (SUMO's own junction logic: priority, right before left, and which links yield
+  while green at a signal; the signal's states are the simulation's).
 - Neighbours within an edge: SUMO's lane index 0 is the rightmost, so index ``i + 1`` is
   the left neighbour and ``i - 1`` the right one.
 - Boundaries: the lane shape offset by +-width/2 along mitred vertex normals (the miter is
@@ -197,6 +201,7 @@ def read_sumo_net(net_xml_path: str | os.PathLike[str], map_id: str | None = Non
         for nxt in succ:
             predecessors[nxt].append(lid)
 
+    yields_to = _yields_to(net)
     lanes: list[Lane] = []
     polygons: list[shapely.Geometry] = []
     for lid, (shape, lane) in kept.items():
@@ -221,6 +226,7 @@ def read_sumo_net(net_xml_path: str | os.PathLike[str], map_id: str | None = Non
                 is_intersection=edge.getFunction() == "internal",
                 kind=_lane_kind(lane.getPermissions()),
                 speed_limit_mps=speed if speed > 0 else None,
+                yields_to=tuple(x for x in yields_to.get(lid, ()) if x in kept),
             )
         except MapError as exc:
             raise MapError(f"{path}: {exc}") from None
@@ -238,6 +244,35 @@ def read_sumo_net(net_xml_path: str | os.PathLike[str], map_id: str | None = Non
     union = shapely.union_all(polygons)
     drivable = hole_free_polygons(shapely.simplify(union, DRIVABLE_SIMPLIFY_M))
     return LaneMap(lanes, map_id=map_id, drivable_areas=drivable)
+
+
+def _yields_to(net: Any) -> dict[str, tuple[str, ...]]:
+    """Junction-entry (via) lane -> the via lanes of the links its link gives way to.
+
+    A link's ``<request>`` response holds a bit per link of the junction (link index
+    ``j`` at position ``-(j + 1)``) for the links it must let pass first.
+    """
+    out: dict[str, tuple[str, ...]] = {}
+    for node in net.getNodes():
+        # sumolib reads the responses into Node._prohibits (index -> bits) and offers them
+        # only through forbids(), which recomputes both link indices on every call.
+        responses: dict[int, str] = getattr(node, "_prohibits", {})
+        if not responses:
+            continue
+        via: dict[int, str] = {}
+        for edge in node.getIncoming():
+            for lane in edge.getLanes():
+                for conn in lane.getOutgoing():
+                    if conn.getViaLaneID() and conn.getJunction() is node:
+                        index = node.getLinkIndex(conn)
+                        if index >= 0:
+                            via[index] = conn.getViaLaneID()
+        for index, lane_id in via.items():
+            bits = responses.get(index, "")
+            out[lane_id] = tuple(
+                via[j] for j in sorted(via) if j < len(bits) and bits[-(j + 1)] == "1"
+            )
+    return out
 
 
 def _spliced(

@@ -69,6 +69,10 @@ class Lane:
         is_intersection: the lane lies inside a junction.
         kind: what the lane is for.
         speed_limit_mps: legal speed, where the source has one.
+        yields_to: where this lane enters a junction, the junction-entry lanes of the links
+            that its link must give way to (SUMO's junction logic, whatever controls the
+            junction; a signal's red stops it besides); empty where it yields to none, does
+            not enter a junction, or the source has no right of way.
         stations_s_m: (S,) arc length of the densified centerline (derived).
         stations_xy_m: (S,2) densified centerline (derived).
         stations_left_m / stations_right_m: (S,2) boundary points matched to the stations.
@@ -85,6 +89,7 @@ class Lane:
     is_intersection: bool = False
     kind: LaneKind = LaneKind.VEHICLE
     speed_limit_mps: float | None = None
+    yields_to: tuple[str, ...] = ()
     stations_s_m: FloatArray = field(init=False, repr=False)
     stations_xy_m: FloatArray = field(init=False, repr=False)
     stations_left_m: FloatArray = field(init=False, repr=False)
@@ -108,6 +113,7 @@ class Lane:
         set_(self, "right_boundary_m", right)
         set_(self, "successors", tuple(str(x) for x in self.successors))
         set_(self, "predecessors", tuple(str(x) for x in self.predecessors))
+        set_(self, "yields_to", tuple(str(x) for x in self.yields_to))
         set_(self, "kind", LaneKind(self.kind))
         set_(self, "stations_xy_m", stations)
         set_(self, "stations_s_m", arc_length(stations))
@@ -227,7 +233,8 @@ def _drop_dangling(by_id: dict[str, Lane], map_id: str, strict: bool) -> dict[st
     dangling: list[str] = []
     clean: dict[str, Lane] = {}
     for lid, lane in by_id.items():
-        missing = [x for x in (*lane.successors, *lane.predecessors) if x not in by_id] + [
+        linked = (*lane.successors, *lane.predecessors, *lane.yields_to)
+        missing = [x for x in linked if x not in by_id] + [
             x for x in (lane.left_neighbor, lane.right_neighbor) if x is not None and x not in by_id
         ]
         if missing:
@@ -236,6 +243,7 @@ def _drop_dangling(by_id: dict[str, Lane], map_id: str, strict: bool) -> dict[st
                 lane,
                 successors=tuple(x for x in lane.successors if x in by_id),
                 predecessors=tuple(x for x in lane.predecessors if x in by_id),
+                yields_to=tuple(x for x in lane.yields_to if x in by_id),
                 left_neighbor=lane.left_neighbor if lane.left_neighbor in by_id else None,
                 right_neighbor=lane.right_neighbor if lane.right_neighbor in by_id else None,
             )

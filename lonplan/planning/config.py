@@ -292,6 +292,10 @@ class SpeedQPConfig:
             cost 2.7 m of progress per episode for no fewer near misses.
         decision_match_m: a footprint is the remembered one of its actor whose conflict
             point (where it first meets the ego's path) lies nearest, within this.
+        right_of_way: an actor that must give way to the ego at its next junction (the
+            map's right of way, or its red signal) and can still stop is expected to wait
+            at its stop line (:mod:`lonplan.planning.right_of_way`).
+        give_way_decel_mps2: the braking at which such an actor can still stop.
     """
 
     dt_s: float = 0.1
@@ -317,11 +321,14 @@ class SpeedQPConfig:
     decision_memory_s: float = 1.0
     decision_match_m: float = 4.0
     keep_speed_bracket: bool = False
+    right_of_way: bool = True
+    give_way_decel_mps2: float = 3.0
 
     def __post_init__(self) -> None:
         owner = "SpeedQPConfig"
         _positive(
             owner,
+            give_way_decel_mps2=self.give_way_decel_mps2,
             dt_s=self.dt_s,
             horizon_s=self.horizon_s,
             v_cruise_mps=self.v_cruise_mps,

@@ -15,24 +15,24 @@ A cycle (:meth:`Planner.plan`):
    let a lead car block the ego's lane. Curvature limits: ``|kappa_ref + l''| <=
    kappa_max`` and ``|l''| <= a_lat_max / v0^2`` (0 always allowed), curvature rate
    ``|l'''| <= dkappa_max``.
-3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``) are
-   projected on the path as ST footprints, decided (yield / overtake against the ego's
-   free profile, which stops at the fences; see :mod:`lonplan.planning.st`) and turned
-   into hard and soft s-bounds; stop fences from blocking static actors, at the stop
-   lines of red or yellow signals that the ego can still stop for (``stop_lanes``), and
-   before the first knot where the ego's box on the path touches one
-   (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not hold the
-   box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
+3. Longitudinal: the moving actors' timed trajectories (``CostMap.trajectories``; an actor
+   that must give way to the ego at a junction held at its stop line:
+   :mod:`lonplan.planning.right_of_way`) are projected on the path as ST footprints, decided
+   (yield / overtake against the ego's free profile, which stops at the fences; see
+   :mod:`lonplan.planning.st`) and turned into hard and soft s-bounds; stop fences from
+   blocking static actors, at the stop lines of red or yellow signals that the ego can still
+   stop for (``stop_lanes``), and before the first knot where the ego's box on the path
+   touches one (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not
+   hold the box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
    lane limit, sqrt(a_lat_comfort / |kappa|), yaw_rate_comfort / |kappa|,
-   sqrt(yaw_accel_comfort / |dkappa/ds|)),
-   lowered ahead of lower values at ``v_ref_decel_mps2`` and never below braking at
-   ``v_ref_brake_mps2`` from the ego's speed; braking past ``a_comfort_min`` is a penalized
-   slack; hard cap sqrt(a_lat_max / |kappa|), never below what the hardest braking
-   reaches; both the lowest values within 2 m of the free profile's positions. Where the
-   solution drives faster than the caps at its own positions, the QP is solved once more
-   with the values read there.
-   The reference also approaches the hard upper bounds and the following distance of
-   likely actors (:func:`_approach`), so that the cost does not fight the bounds.
+   sqrt(yaw_accel_comfort / |dkappa/ds|)), lowered ahead of lower values at
+   ``v_ref_decel_mps2`` and never below braking at ``v_ref_brake_mps2`` from the ego's
+   speed; braking past ``a_comfort_min`` is a penalized slack; hard cap sqrt(a_lat_max /
+   |kappa|), never below what the hardest braking reaches; both the lowest values within 2 m
+   of the free profile's positions. Where the solution drives faster than the caps at its
+   own positions, the QP is solved once more with the values read there. The reference also
+   approaches the hard upper bounds and the following distance of likely actors
+   (:func:`_approach`), so that the cost does not fight the bounds.
    An ego at rest plans from where it is: hard upper bounds behind it (it came to rest
    inside a stop gap) move onto it, and where less than ``_HOLD_GAP_M`` is left within
    the next second, the plan is the hold itself, without a QP.
@@ -96,6 +96,7 @@ from lonplan.planning.result import (
     RememberedDecision,
     SolveTimes,
 )
+from lonplan.planning.right_of_way import hold_at_stop_lines
 from lonplan.planning.st import (
     EgoPath,
     SpeedBounds,
@@ -271,6 +272,7 @@ class Planner:
         cost_map: CostMap | None = None,
         stop_at_route_end: bool | None = None,
         stop_lanes: Mapping[str, Signal] | None = None,
+        link_states: Mapping[str, str] | None = None,
     ) -> PlanResult:
         """One planning cycle (see the module docstring).
 
@@ -287,6 +289,9 @@ class Planner:
             stop_lanes: route lanes whose end is the stop line of a red or yellow
                 signal, and its state (lanes off the route are ignored); each is a stop
                 fence unless it is too late to stop (:class:`Signal`).
+            link_states: junction-entry lane -> SUMO link state of its signal now (every
+                signal, for the actors' right of way:
+                :mod:`lonplan.planning.right_of_way`); None: no signals known.
 
         Raises:
             SceneError: no SDV, the SDV unobserved at ``t_index``, or too far from its route.
@@ -294,7 +299,7 @@ class Planner:
         """
         return self._plan(
             scene, t_index, predictor, route_lanes, cost_map, stop_at_route_end,
-            self._cycle_budget(), stop_lanes,
+            self._cycle_budget(), stop_lanes, link_states,
         )  # fmt: skip
 
     def _cycle_budget(self) -> int:
@@ -313,6 +318,7 @@ class Planner:
         stop_at_route_end: bool | None,
         qp_budget: int,
         stop_lanes: Mapping[str, Signal] | None = None,
+        link_states: Mapping[str, str] | None = None,
     ) -> PlanResult:
         """:meth:`plan` with the ADMM iterations that this plan's QPs may use together."""
         start = time.perf_counter()
@@ -345,8 +351,9 @@ class Planner:
             costmap_s = time.perf_counter() - before
         stop_at_end = cfg.stop_at_route_end if stop_at_route_end is None else stop_at_route_end
         result = self._cycle(
-            scene, t, ego, ref, cost_map, stop_at_end, qp_budget, dict(stop_lanes or {})
-        )
+            scene, t, ego, ref, cost_map, stop_at_end, qp_budget, dict(stop_lanes or {}),
+            link_states,
+        )  # fmt: skip
         result = _with_total(result, time.perf_counter() - start - costmap_s)
         self.previous = result
         return result
@@ -359,6 +366,7 @@ class Planner:
         keep_lanes: Sequence[str],
         cost_map: CostMap,
         stop_lanes: Mapping[str, Signal] | None = None,
+        link_states: Mapping[str, str] | None = None,
     ) -> tuple[PlanResult, bool]:
         """A cycle where the route needs a lane change now: change lanes, or wait for a gap.
 
@@ -385,7 +393,7 @@ class Planner:
         plan as the first, and gets what the first left of the cycle's iteration budget
         (``config.qp_iterations_per_cycle``), but at least a third of it; the returned
         solve times and iterations are both plans' sums (what the cycle cost).
-        ``stop_lanes`` (as in :meth:`plan`) hold for both plans.
+        ``stop_lanes`` and ``link_states`` (as in :meth:`plan`) hold for both plans.
 
         Returns:
             The plan, and whether it changes lanes.
@@ -398,8 +406,9 @@ class Planner:
         deferring = self.previous is not None and self.previous is self._lane_kept
         before = (self.previous, self._path_warm)
         change = self.plan(
-            scene, t_index, route_lanes=change_lanes, cost_map=cost_map, stop_lanes=stop_lanes
-        )
+            scene, t_index, route_lanes=change_lanes, cost_map=cost_map,
+            stop_lanes=stop_lanes, link_states=link_states,
+        )  # fmt: skip
         change_ok = _acceptable(change)
         covers = float(change.trajectory.s_m[-1])
         if change_ok and covers >= cfg.lane_change_wait_m and not deferring:
@@ -411,7 +420,9 @@ class Planner:
             total - self._budget_used(*change.iterations), int(total * _SECOND_PLAN_MIN_SHARE)
         )
         try:
-            keep = self._plan(scene, t_index, None, keep_lanes, cost_map, True, left, stop_lanes)
+            keep = self._plan(
+                scene, t_index, None, keep_lanes, cost_map, True, left, stop_lanes, link_states
+            )
         except (SceneError, MapError):  # the own lane cannot be planned on: change lanes
             self.previous, self._path_warm = after_change
             return change, True
@@ -451,6 +462,7 @@ class Planner:
         stop_at_end: bool,
         qp_budget: int,
         stop_lanes: Mapping[str, Signal] | None = None,
+        link_states: Mapping[str, str] | None = None,
     ) -> PlanResult:
         cfg = self.config
         stage = _Stage(qp_budget=qp_budget)
@@ -535,8 +547,13 @@ class Planner:
         )  # fmt: skip
         half_w = ego.width_m / 2 + cfg.speed.corridor_margin_m
         skip = frozenset({scene.sdv_id or "", *(a.actor_id for a in statics)})
+        trajectories = cost_map.trajectories
+        if cfg.speed.right_of_way:
+            trajectories = hold_at_stop_lines(
+                trajectories, scene.map, ref.lane_ids, link_states, cfg.speed.give_way_decel_mps2
+            )
         footprints = st_footprints(
-            ego_path, cost_map.trajectories, times, half_w, skip,
+            ego_path, trajectories, times, half_w, skip,
             ego_length_m=ego.length_m, keep_speed=cfg.speed.keep_speed_bracket,
         )  # fmt: skip
         reach = _reach(v0, a0, cfg, len(times))
@@ -1358,6 +1375,7 @@ def plan(
     cost_map: CostMap | None = None,
     planner: Planner | None = None,
     stop_lanes: Mapping[str, Signal] | None = None,
+    link_states: Mapping[str, str] | None = None,
 ) -> PlanResult:
     """Plan the SDV's next 8 s (see the module docstring for the cycle).
 
@@ -1372,6 +1390,8 @@ def plan(
             process-wide planner of ``config``.
         stop_lanes: route lanes whose end is a red or yellow signal's stop line, and its
             state (see :meth:`Planner.plan`).
+        link_states: junction-entry lane -> SUMO link state of every signal now (see
+            :meth:`Planner.plan`).
 
     Returns:
         The :class:`PlanResult`.
@@ -1383,4 +1403,7 @@ def plan(
             planner = _PLANNERS[config] = Planner(config)
     elif config is not None and config != planner.config:
         raise ConfigError("plan(): config differs from planner.config; pass one of them")
-    return planner.plan(scene, t_index, predictor, route_lanes, cost_map, stop_lanes=stop_lanes)
+    return planner.plan(
+        scene, t_index, predictor, route_lanes, cost_map,
+        stop_lanes=stop_lanes, link_states=link_states,
+    )  # fmt: skip

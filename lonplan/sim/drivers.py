@@ -342,15 +342,17 @@ class PlannerDriver(Driver):
                 route.lane_ids if keep_route is None else (*route.lane_ids, *keep_route.lane_ids)
             )
             stops = world.signal_stops(chains)
+            signals = world.link_states()
             if keep_route is None:
                 result = plan(
                     scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map,
-                    planner=self.planner, stop_lanes=stops,
+                    planner=self.planner, stop_lanes=stops, link_states=signals,
                 )  # fmt: skip
             else:
                 result, changes = self.planner.plan_lane_change(
-                    scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map, stops
-                )
+                    scene, t, list(route.lane_ids), list(keep_route.lane_ids), cost_map, stops,
+                    signals,
+                )  # fmt: skip
         except (SceneError, MapError) as exc:  # this scene or route: recorded, the SDV brakes
             elapsed = time.perf_counter() - started
             return None, CycleRecord(time_s, "error", False, True, None, elapsed, str(exc)[:300])

@@ -18,12 +18,14 @@ trajectories themselves (with their early and late profiles) for the planner's s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from lonplan.errors import ConfigError, SceneError
+from lonplan.paths import lane_starts
 from lonplan.predictors.mixture import TrajectoryMixture
 from lonplan.predictors.path_occupancy import actor_state
 from lonplan.predictors.registry import Prediction, Predictor
@@ -117,7 +119,7 @@ class OraclePredictor(Predictor):
             else v0 * t_up + 0.5 * a * t_up**2 + v_top * (h - t_up)
         )
         late = min(v0 * v0 / (2.0 * self.late_decel_mps2), v0 * h)
-        return time_along(
+        traj = time_along(
             chain.centerline_m,
             chain.stations_s_m,
             state,
@@ -128,6 +130,9 @@ class OraclePredictor(Predictor):
             speed_limit_mps=limits,
             actor_id=vid,
         )
+        starts = lane_starts(chain.station_lane_index, chain.stations_s_m, len(chain.lane_ids))
+        # The lanes, for the planner's right of way, on the trajectory's s (0 now).
+        return dataclasses.replace(traj, lane_ids=chain.lane_ids, lane_start_s_m=starts - s0)
 
     def predict_all(
         self,

@@ -37,6 +37,7 @@ from lonplan.errors import SimulationError
 from lonplan.geometry import FloatArray, wrap_angle
 from lonplan.map.lane_map import LaneKind, LaneMap
 from lonplan.planning.planner import Signal
+from lonplan.planning.right_of_way import STOP_STATES
 from lonplan.scene import ActorKind, Scene, Track
 from lonplan.sim.routes import LaneChain, RouteLanes
 
@@ -124,8 +125,6 @@ _KIND_BY_VCLASS = {
 }
 
 
-STOP_STATES = frozenset("ruyY")
-"""SUMO link states at which a driver stops at the line if it still can (red, yellow)."""
 RED_STATES = frozenset("ru")
 """SUMO link states that forbid entering the junction (red, red-yellow)."""
 
@@ -168,6 +167,14 @@ class SumoWorld:
         except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
             raise SimulationError(f"SUMO did not start: {exc}") from None
         self._open = True
+        # Each signal's link index -> the via lane that enters the junction through it.
+        self._signal_links = {
+            tls_id: [
+                links[0][2] if links else ""
+                for links in api.trafficlight.getControlledLinks(tls_id)
+            ]
+            for tls_id in api.trafficlight.getIDList()
+        }
 
     # --- lifetime -----------------------------------------------------------------------
     def close(self) -> None:
@@ -372,6 +379,18 @@ class SumoWorld:
                 from_lane = self.api.trafficlight.getControlledLinks(tls_id)[index][0][0]
                 ahead.setdefault(self.api.lane.getEdgeID(from_lane), state)
         return ahead
+
+    def link_states(self) -> dict[str, str]:
+        """Every signal's state now, by the junction-entry (via) lane of each of its links.
+
+        The planner reads the other actors' right of way from it
+        (:mod:`lonplan.planning.right_of_way`).
+        """
+        out: dict[str, str] = {}
+        for tls_id, vias in self._signal_links.items():
+            state = self.api.trafficlight.getRedYellowGreenState(tls_id)
+            out.update((via, st) for via, st in zip(vias, state, strict=False) if via)
+        return out
 
     def signal_stops(self, lane_ids: Sequence[str]) -> dict[str, Signal]:
         """The lanes of a chain that end at a red or yellow signal on the SDV's route.

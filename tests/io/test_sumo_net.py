@@ -65,6 +65,48 @@ def test_internal_lanes_are_intersection_lanes_between_normal_lanes(grid_map):
             assert lane.lane_id in grid_map.lane(succ).predecessors
 
 
+def test_junction_entries_give_way_as_the_net_file_says(grid_net, grid_map):
+    """yields_to follows the file: a major link ('M') gives way to no one, a minor one ('m')
+    to the via lanes its <request> response names, all of them foes in its junction."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(grid_net).getroot()
+    entries = {
+        c.get("via"): c.get("state")
+        for c in root.iter("connection")
+        if c.get("via") and not c.get("from").startswith(":")
+    }
+    assert set(entries.values()) == {"M", "m"}
+    by_lane = {}  # incoming lane -> its connections' via lanes, in file order
+    for c in root.iter("connection"):
+        if c.get("via") and not c.get("from").startswith(":"):
+            by_lane.setdefault(f"{c.get('from')}_{c.get('fromLane')}", []).append(c.get("via"))
+    vias = {}  # junction -> its links' via lanes by link index (incoming lanes in order)
+    requests = {}
+    for junction in root.iter("junction"):
+        if junction.get("type") == "priority":
+            incoming = junction.get("incLanes").split()
+            vias[junction.get("id")] = [v for lane in incoming for v in by_lane.get(lane, [])]
+            requests[junction.get("id")] = {
+                int(r.get("index")): (r.get("response"), r.get("foes"))
+                for r in junction.iter("request")
+            }
+    checked = 0
+    for via, state in entries.items():
+        junction = via[1:].rsplit("_", 2)[0]
+        lanes = vias[junction]
+        response, foes = requests[junction][lanes.index(via)]
+        expected = {lanes[j] for j in range(len(lanes)) if response[-(j + 1)] == "1"}
+        got = grid_map.lane(via).yields_to
+        assert set(got) == expected, via
+        assert (state == "M") == (not got), via
+        assert all(foes[-(lanes.index(x) + 1)] == "1" for x in got)
+        checked += 1
+    assert checked == len(entries) > 40
+    normal = [lane for lane in grid_map.lanes.values() if not lane.is_intersection]
+    assert not any(lane.yields_to for lane in normal)
+
+
 def test_the_graph_branches_at_junctions(grid_map):
     assert grid_map.has_branches()
     forks = [lane for lane in grid_map.lanes.values() if len(lane.successors) > 1]
