@@ -5,8 +5,9 @@ says through which link the actor enters its next junction. The planner expects 
 to wait at that link's stop line, and holds its trajectory there, when
 
 - the actor gives way there: its link's ``Lane.yields_to`` (the map's junction logic, e.g.
-  SUMO's) names the link of the ego's route into that junction, or its signal shows red or
-  yellow now (``link_states``: junction-entry lane -> SUMO link state, from the simulation);
+  SUMO's) names the link of the ego's route into that junction and its signal, if any, is
+  not a priority green (``G``) now, or its signal shows red or yellow now
+  (``link_states``: junction-entry lane -> SUMO link state, from the simulation);
 - it can still stop: its front is short of the stop line by at least its braking distance
   at ``decel_mps2``; nearer or faster it is committed and keeps its timing;
 - it is not on the ego's route before the junction: a lead car's turn is no crossing, and a
@@ -15,11 +16,11 @@ to wait at that link's stop line, and holds its trajectory there, when
 Held, a trajectory (and each of its timing brackets) stays where it was at the last sample
 short of the line, at speed 0. Everything else is left as it is: trajectories without lanes
 (the UKF's, constant velocity's, MTP's modes), maps without right of way (Argoverse 2), and
-actors already inside the junction. A held actor is released the cycle it can no longer
-stop, so an actor that takes its turn anyway comes back into the plan while it still must
-brake to enter. Without this, the ego yields at a priority road to every car on the minor
-one that might cross (a grid episode waited 7 s at an empty priority junction for a car
-that was itself waiting for the ego).
+actors already inside the junction. The hold is decided again every cycle: an actor that
+keeps coming at the line is back in the plan, with its own timing, from the moment that
+braking at ``decel_mps2`` would no longer stop it short of the line. Without the hold, the
+ego on a priority road yields to every car on the minor one whose predicted path crosses it
+in time, as if that car had the right of way.
 """
 
 from __future__ import annotations
@@ -104,8 +105,11 @@ def _held(
     if entry is None or route.intersection(ids[: entry + 1]):
         return traj
     link = lane_map.lanes[ids[entry]]
-    gives_way = link_states.get(link.lane_id) in STOP_STATES or not ego_entries.isdisjoint(
-        link.yields_to
+    signal = link_states.get(link.lane_id)
+    # A signal's priority green gives way to no one; its other states keep the junction's
+    # own logic (a green without priority, "g", yields as the file's responses say).
+    gives_way = signal in STOP_STATES or (
+        signal != "G" and not ego_entries.isdisjoint(link.yields_to)
     )
     front_to_line = float(traj.lane_start_s_m[entry]) - traj.length_m / 2
     v0 = float(traj.v_mps[0])

@@ -77,7 +77,7 @@ def test_a_car_on_the_minor_road_that_can_stop_waits_at_its_line():
 
 @pytest.mark.parametrize(
     "case",
-    ["committed", "ego has to yield", "ego elsewhere", "no lanes", "green signal"],
+    ["committed", "ego has to yield", "ego elsewhere", "no lanes", "green", "priority green"],
 )
 def test_the_car_keeps_its_timing_where_it_need_not_or_cannot_give_way(case):
     y_now, lane_map, route, states = -30.0, junction_map(), EGO_ROUTE, None
@@ -87,16 +87,21 @@ def test_the_car_keeps_its_timing_where_it_need_not_or_cannot_give_way(case):
         lane_map = junction_map(cross_yields=False)
     elif case == "ego elsewhere":
         route = ("E",)  # past the junction: the car's link gives way to no link of the route
-    elif case == "green signal":
-        lane_map, states = junction_map(cross_yields=False), {":J_1": "G"}
+    elif case == "green":
+        lane_map, states = junction_map(cross_yields=False), {":J_1": "g"}
+    elif case == "priority green":  # a "G" gives way to no one, whatever the junction says
+        states = {":J_1": "G"}
     _, traj = cross_car(y_now, with_lanes=case != "no lanes")
     assert held(traj, lane_map, route, states) is traj
 
 
 @pytest.mark.parametrize("state", ["r", "y", "u"])
 def test_a_red_or_yellow_signal_holds_a_car_that_has_right_of_way_otherwise(state):
+    """And a green without priority ("g") keeps the junction's own logic."""
     _, traj = cross_car(-30.0)
     out = held(traj, junction_map(cross_yields=False), ("E",), {":J_1": state})
+    assert out.xy_m[:, 1].max() <= -5.0 - traj.length_m / 2 + 1e-9
+    out = held(traj, junction_map(), EGO_ROUTE, {":J_1": "g"})
     assert out.xy_m[:, 1].max() <= -5.0 - traj.length_m / 2 + 1e-9
 
 
