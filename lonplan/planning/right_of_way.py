@@ -59,9 +59,9 @@ def hold_at_stop_lines(
     Returns:
         actor id -> trajectories, the unchanged ones the same objects.
     """
+    route_lanes = list(route_lanes)
     route = frozenset(route_lanes)
     lanes = lane_map.lanes
-    route_lanes = list(route_lanes)
     ego_entries = frozenset(
         lane_id
         for prev, lane_id in itertools.pairwise(route_lanes)
@@ -111,11 +111,12 @@ def _held(
     gives_way = signal in STOP_STATES or (
         signal != "G" and not ego_entries.isdisjoint(link.yields_to)
     )
-    front_to_line = float(traj.lane_start_s_m[entry]) - traj.length_m / 2
+    # The center's arc length with the front at the line: also the front's distance to it.
+    at_line_m = float(traj.lane_start_s_m[entry]) - traj.length_m / 2
     v0 = float(traj.v_mps[0])
-    if not gives_way or v0**2 / (2 * decel_mps2) > front_to_line:
+    if not gives_way or v0**2 / (2 * decel_mps2) > at_line_m:
         return traj
-    return _hold(traj, front_to_line)
+    return _hold(traj, at_line_m)
 
 
 def _hold(traj: TimedTrajectory, s_stop_m: float) -> TimedTrajectory:
