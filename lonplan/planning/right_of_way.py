@@ -11,7 +11,10 @@ to wait at that link's stop line, and holds its trajectory there, when
 - it can still stop: its front is short of the stop line by at least its braking distance
   at ``decel_mps2``; nearer or faster it is committed and keeps its timing;
 - it is not on the ego's route before the junction: a lead car's turn is no crossing, and a
-  lead car held at the line would be a stopped car ahead of the ego.
+  lead car held at the line would be a stopped car ahead of the ego;
+- it is not already at a give-way line (:data:`AT_LINE_M`), waiting or starting: such a
+  driver goes when it judges the gap (SUMO's assertive ones take gaps of 0.5 s, and may
+  ignore a slow foe: ``jmIgnoreFoeProb``); only a red or yellow signal holds it there.
 
 Held, a trajectory (and each of its timing brackets) stays where it was at the last sample
 short of the line, at speed 0. Everything else is left as it is: trajectories without lanes
@@ -37,6 +40,10 @@ from lonplan.timing import TimedTrajectory
 STOP_STATES = frozenset("ruyY")
 """SUMO link states at which a driver stops at the line if it still can (red, red-yellow,
 yellow)."""
+
+AT_LINE_M = 5.0
+"""An actor whose front is within this of its give-way line (not a red signal's) is waiting
+there, creeping or starting, and is not held: it goes when it judges the gap."""
 
 
 def hold_at_stop_lines(
@@ -116,6 +123,8 @@ def _held(
     v0 = float(traj.v_mps[0])
     if not gives_way or v0**2 / (2 * decel_mps2) > at_line_m:
         return traj
+    if at_line_m < AT_LINE_M and signal not in STOP_STATES:
+        return traj  # waiting there, it goes when it judges the gap: the ego cannot know when
     return _hold(traj, at_line_m)
 
 

@@ -77,12 +77,22 @@ def test_a_car_on_the_minor_road_that_can_stop_waits_at_its_line():
 
 @pytest.mark.parametrize(
     "case",
-    ["committed", "ego has to yield", "ego elsewhere", "no lanes", "green", "priority green"],
+    [
+        "committed",
+        "at the line",
+        "ego has to yield",
+        "ego elsewhere",
+        "no lanes",
+        "green",
+        "priority green",
+    ],
 )
 def test_the_car_keeps_its_timing_where_it_need_not_or_cannot_give_way(case):
-    y_now, lane_map, route, states = -30.0, junction_map(), EGO_ROUTE, None
+    y_now, lane_map, route, states, v = -30.0, junction_map(), EGO_ROUTE, None, 10.0
     if case == "committed":
         y_now = -15.0  # front 7.75 m short of the line: braking at 3 m/s^2 needs 16.7 m
+    elif case == "at the line":
+        y_now, v = -8.0, 1.5  # front 0.75 m short, starting off: it goes when it judges
     elif case == "ego has to yield":
         lane_map = junction_map(cross_yields=False)
     elif case == "ego elsewhere":
@@ -91,16 +101,19 @@ def test_the_car_keeps_its_timing_where_it_need_not_or_cannot_give_way(case):
         lane_map, states = junction_map(cross_yields=False), {":J_1": "g"}
     elif case == "priority green":  # a "G" gives way to no one, whatever the junction says
         states = {":J_1": "G"}
-    _, traj = cross_car(y_now, with_lanes=case != "no lanes")
+    _, traj = cross_car(y_now, v, with_lanes=case != "no lanes")
     assert held(traj, lane_map, route, states) is traj
 
 
 @pytest.mark.parametrize("state", ["r", "y", "u"])
 def test_a_red_or_yellow_signal_holds_a_car_that_has_right_of_way_otherwise(state):
-    """And a green without priority ("g") keeps the junction's own logic."""
+    """Also one already at its line; a green without priority ("g") keeps the junction's
+    own logic."""
+    for y_now, v in ((-30.0, 10.0), (-8.0, 1.5)):
+        _, traj = cross_car(y_now, v)
+        out = held(traj, junction_map(cross_yields=False), ("E",), {":J_1": state})
+        assert out.xy_m[:, 1].max() <= -5.0 - traj.length_m / 2 + 1e-9
     _, traj = cross_car(-30.0)
-    out = held(traj, junction_map(cross_yields=False), ("E",), {":J_1": state})
-    assert out.xy_m[:, 1].max() <= -5.0 - traj.length_m / 2 + 1e-9
     out = held(traj, junction_map(), EGO_ROUTE, {":J_1": "g"})
     assert out.xy_m[:, 1].max() <= -5.0 - traj.length_m / 2 + 1e-9
 
