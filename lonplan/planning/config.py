@@ -294,10 +294,10 @@ class SpeedQPConfig:
             point (where it first meets the ego's path) lies nearest, within this.
         right_of_way: an actor that must give way to the ego at its next junction (the
             map's right of way, or its red signal) and can still stop is expected to wait
-            at its stop line (:mod:`lonplan.planning.right_of_way`). Off by default: on
-            (the ``right_of_way`` preset) it gained 1.2 m (grid) and 1.7 m (spider) of
-            progress per episode in closed loop, and the spider's SDV hit a car that
-            started from its give-way line (README).
+            at its stop line (:mod:`lonplan.planning.right_of_way`). Off by default, on in
+            the ``right_of_way`` preset: its closed-loop runs are in the README (a first
+            version cost the spider an at-fault collision with a car that started from its
+            give-way line).
         give_way_decel_mps2: the braking at which such an actor can still stop.
     """
 
