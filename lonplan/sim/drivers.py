@@ -342,7 +342,8 @@ class PlannerDriver(Driver):
                 route.lane_ids if keep_route is None else (*route.lane_ids, *keep_route.lane_ids)
             )
             stops = world.signal_stops(chains)
-            signals = world.link_states()
+            # Every signal's state, for the other actors' right of way, where the planner uses it.
+            signals = world.link_states() if self.planner.config.speed.right_of_way else None
             if keep_route is None:
                 result = plan(
                     scene, t, route_lanes=list(route.lane_ids), cost_map=cost_map,

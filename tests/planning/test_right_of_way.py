@@ -124,7 +124,8 @@ def test_a_car_on_the_egos_route_before_the_junction_is_left_alone():
     traj = dataclasses.replace(
         timed(track), lane_ids=EGO_ROUTE, lane_start_s_m=np.array([-30.0, 25.0, 35.0])
     )
-    out = hold_at_stop_lines({"lead": (traj,)}, junction_map(cross_yields=False), EGO_ROUTE)
+    # Its link (the ego's) shows red, so the car would be held were it not on the route.
+    out = hold_at_stop_lines({"lead": (traj,)}, junction_map(), EGO_ROUTE, {":J_0": "r"})
     assert out["lead"][0] is traj
 
 
