@@ -294,10 +294,10 @@ class SpeedQPConfig:
             point (where it first meets the ego's path) lies nearest, within this.
         right_of_way: an actor that must give way to the ego at its next junction (the
             map's right of way, or its red signal) and can still stop is expected to wait
-            at its stop line (:mod:`lonplan.planning.right_of_way`). Off by default, on in
-            the ``right_of_way`` preset: its closed-loop runs are in the README (a first
-            version cost the spider an at-fault collision with a car that started from its
-            give-way line).
+            at its stop line (:mod:`lonplan.planning.right_of_way`). On by default (the
+            README's closed-loop runs: 1.3 m more progress per grid episode and one near
+            miss fewer, the spider unchanged); off in the ``no_right_of_way`` preset, the
+            planner before it.
         give_way_decel_mps2: the braking at which such an actor can still stop.
     """
 
@@ -324,7 +324,7 @@ class SpeedQPConfig:
     decision_memory_s: float = 1.0
     decision_match_m: float = 4.0
     keep_speed_bracket: bool = False
-    right_of_way: bool = False
+    right_of_way: bool = True
     give_way_decel_mps2: float = 3.0
 
     def __post_init__(self) -> None:
@@ -455,9 +455,9 @@ PLAN_CAUTIOUS = PlanConfig(
     speed=SpeedQPConfig(p_hard=0.1, headway_s=2.0, min_gap_m=3.0, corridor_margin_m=0.5),
     path=PathQPConfig(lateral_margin_m=0.5, w_occupancy=5.0),
 )
-PLAN_RIGHT_OF_WAY = PlanConfig(name="right_of_way", speed=SpeedQPConfig(right_of_way=True))
+PLAN_NO_RIGHT_OF_WAY = PlanConfig(name="no_right_of_way", speed=SpeedQPConfig(right_of_way=False))
 PLAN_PRESETS: dict[str, PlanConfig] = {
     "default": PLAN_DEFAULT,
     "cautious": PLAN_CAUTIOUS,
-    "right_of_way": PLAN_RIGHT_OF_WAY,
+    "no_right_of_way": PLAN_NO_RIGHT_OF_WAY,
 }

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lonplan.map import LaneMap
-from lonplan.planning import PLAN_DEFAULT, Decision, Planner, PlanStatus
+from lonplan.planning import PLAN_DEFAULT, PLAN_PRESETS, Decision, Planner, PlanStatus
 from lonplan.planning.right_of_way import hold_at_stop_lines
 from tests.planning.scenes import cost_map, moving, scene, timed
 from tests.synthetic import lane_from_centerline, straight
@@ -144,14 +144,12 @@ def _plan(right_of_way: bool, cross_yields: bool = True):
     ego = moving("ego", 20.0, 0.0, 10.0)  # its front at the junction in about 3.5 s
     track, traj = cross_car(-30.0)  # there in 3 s, 22.75 m short of its line
     sc = scene(lane_map, ego, [track])
-    config = dataclasses.replace(
-        PLAN_DEFAULT, speed=dataclasses.replace(PLAN_DEFAULT.speed, right_of_way=right_of_way)
-    )
+    config = PLAN_DEFAULT if right_of_way else PLAN_PRESETS["no_right_of_way"]
     cm = cost_map(sc, {"cross": [traj]}, [traj])
     return Planner(config).plan(sc, route_lanes=EGO_ROUTE, cost_map=cm)
 
 
-def test_the_ego_on_the_priority_road_drives_on_where_it_yielded_without_right_of_way():
+def test_by_default_the_ego_on_the_priority_road_drives_on_where_it_yielded_without_it():
     without = _plan(right_of_way=False)
     assert without.decisions["cross"] is Decision.YIELD
     priority = _plan(right_of_way=True)
