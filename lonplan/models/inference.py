@@ -36,7 +36,7 @@ from lonplan.models.lon import LaneOccupancyNet
 from lonplan.models.mobilenet import fuse_batch_norms
 from lonplan.paths import LanePath, candidate_paths
 from lonplan.predictors.path_occupancy import ActorState, PathOccupancy, actor_state
-from lonplan.raster import StaticMapRaster, composite_path, pack_mask, path_masks, render_scene
+from lonplan.raster import composite_path, pack_mask, path_masks, render_scene, static_raster
 from lonplan.scene import ActorKind, Scene
 
 SHIPPED_MODEL = "lon_lite.pt"
@@ -132,7 +132,7 @@ def predict_all(
         actor_ids = [
             tid for tid, tr in scene.tracks.items() if tr.kind in SERVED_KINDS and tr.valid[t]
         ]
-    static = StaticMapRaster(scene.map, model.raster)
+    static = static_raster(scene.map, model.raster)  # drawn tiles are kept across calls
     # Per actor: its distinct path rasters (U,H,W,3) uint8 (paths that part beyond the
     # raster's view paint the same one), each path's raster index, its [actor, path]
     # features (P,F).

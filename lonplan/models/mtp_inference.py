@@ -28,7 +28,7 @@ from lonplan.models.inference import SERVED_KINDS
 from lonplan.models.mobilenet import fuse_batch_norms
 from lonplan.models.mtp import MTPNet, decode
 from lonplan.predictors.mixture import TrajectoryMixture
-from lonplan.raster import StaticMapRaster, render_scene
+from lonplan.raster import render_scene, static_raster
 from lonplan.scene import Scene
 
 SHIPPED_MTP = "mtp_lite.pt"
@@ -121,7 +121,7 @@ def predict_mtp_all(
         ]
     if not actor_ids:
         return {}
-    static = StaticMapRaster(scene.map, model.raster)
+    static = static_raster(scene.map, model.raster)  # drawn tiles are kept across calls
     images = np.stack([render_scene(scene, a, t, model.raster, static=static) for a in actor_ids])
     feats = np.stack([model.normalizer.actor(actor_features(scene, a, t)) for a in actor_ids])
     means, sigmas, rhos, probs = [], [], [], []

@@ -3,7 +3,7 @@ import warnings
 import numpy as np
 import pytest
 
-from lonplan import ConfigError, load_scenes
+from lonplan import ConfigError, load_scenes, raster
 from lonplan.models.inference import load_model, predict, predict_all
 from lonplan.training.trainer import train
 from tests.training.test_trainer import SMALL
@@ -39,6 +39,22 @@ def test_predict_all_matches_single_predictions_and_is_deterministic(tiny_model,
             assert np.ptp(values) < 1e-9
     again = predict_all(scene, t, tiny_model, horizon_s=6.0)
     assert all(np.array_equal(again[a].p, batch[a].p) for a in batch)
+
+
+def test_predict_all_draws_the_maps_tiles_once_across_calls(tiny_model, scene):
+    # A closed loop predicts on the same map every cycle: redrawing its static layers was
+    # half of LON's cycle on the grid.
+    t = scene.num_steps // 2
+    raster.clear_static_cache()
+    fresh = predict_all(scene, t, tiny_model, horizon_s=6.0)
+    drawn = raster.static_raster(scene.map, tiny_model.raster).tiles_rendered
+    assert drawn > 0
+    cached = predict_all(scene, t + 1, tiny_model, horizon_s=6.0)
+    assert raster.static_raster(scene.map, tiny_model.raster).tiles_rendered == drawn
+    raster.clear_static_cache()
+    uncached = predict_all(scene, t + 1, tiny_model, horizon_s=6.0)
+    assert cached.keys() == uncached.keys() and fresh
+    assert all(np.array_equal(cached[a].p, uncached[a].p) for a in cached)
 
 
 def test_predict_rejects_a_horizon_the_model_does_not_have(tiny_model, scene):
