@@ -35,7 +35,8 @@ Over a run (:func:`aggregate`): sums and rates per km pooled over episodes (sum 
 sum of km), means of the per-episode values, pooled comfort and drivable shares, pooled
 percentiles of the solve and cycle times, and the wall time per episode.
 
-Across predictors (:func:`compare`): episodes paired by id (same seed, same traffic); for
+Across predictors (:func:`compare`): episodes paired by id (same seed, same traffic; an
+episode whose runs did not hand the SDV over alike is left out and listed); for
 each metric the mean per predictor and the difference to a baseline predictor, with a
 percentile bootstrap interval over episodes (the same resamples for every predictor, so the
 differences are paired; ratio metrics such as collisions per km are resampled as ratios of
@@ -457,6 +458,13 @@ def _nanpercentile(x: np.ndarray, q: float) -> float:
     return float(np.percentile(finite, q)) if len(finite) else math.nan
 
 
+PAIRED_START_M = 0.5
+PAIRED_START_MPS = 0.5
+"""Runs of an episode pair when their SDV's handover positions lie within PAIRED_START_M of
+each other and its speeds within PAIRED_START_MPS (SUMO's sublane positions vary by
+centimetres between runs; :func:`compare`)."""
+
+
 def compare(
     runs: Mapping[str, Sequence[Mapping[str, Any]]],
     baseline: str | None = None,
@@ -465,19 +473,39 @@ def compare(
 ) -> dict[str, Any]:
     """Paired comparison of runs (predictor -> episode results) on their common episodes.
 
+    An episode pairs only where every run handed the same SDV over at the same moment and
+    in the same state (:func:`_same_start`). SUMO does not always repeat an episode's
+    warm-up, though code, seed and inputs are the same (README, closed loop: of the 110
+    episodes of the spider and grid comparisons, one was handed over with another SDV in
+    some runs, one 2.3 s later, with no car in front of it, in others), and such an
+    episode compares different situations: it is left out of the statistics and listed
+    in ``"unpaired"``.
+
     Returns:
-        ``{"baseline", "episodes" (the common ids), "metrics": {column: {"values": {pred:
-        interval}, "differences": {pred: interval}, "better"}}}``.
+        ``{"baseline", "episodes" (the paired ids), "unpaired": {id: {pred: its start}},
+        "metrics": {column: {"values": {pred: interval}, "differences": {pred: interval},
+        "better"}}}``.
     """
     if not runs:
-        return {"baseline": baseline, "episodes": [], "metrics": {}}
+        return {"baseline": baseline, "episodes": [], "unpaired": {}, "metrics": {}}
     names = list(runs)
     base = baseline if baseline is not None else names[0]
     if base not in runs:
         raise ConfigError(f"baseline {base!r} is none of the compared runs {names}")
     by_id = {name: {e["episode_id"]: e for e in eps} for name, eps in runs.items()}
-    common = sorted(set.intersection(*(set(v) for v in by_id.values())))
-    out: dict[str, Any] = {"baseline": base, "episodes": common, "metrics": {}}
+    shared = sorted(set.intersection(*(set(v) for v in by_id.values())))
+    unpaired = {
+        i: {n: _describe_start(by_id[n][i]) for n in names}
+        for i in shared
+        if not _same_start([by_id[n][i] for n in names])
+    }
+    common = [i for i in shared if i not in unpaired]
+    out: dict[str, Any] = {
+        "baseline": base,
+        "episodes": common,
+        "unpaired": unpaired,
+        "metrics": {},
+    }
     for metric in COMPARE_METRICS:
         num = {
             n: np.array([episode_value(by_id[n][i], metric.numerator) for i in common])
@@ -495,6 +523,39 @@ def compare(
             "better": metric.better,
         }
     return out
+
+
+def _start(result: Mapping[str, Any]) -> tuple[Any, ...]:
+    """An episode's start: (SDV id, handover wait in s, SDV x, y in m, speed in m/s).
+
+    The position and speed are the trace's first sample, the handover's (None where a
+    result has no trace).
+    """
+    trace = result.get("trace") or {}
+    first = tuple(float(trace[k][0]) if trace.get(k) else None for k in ("x_m", "y_m", "speed_mps"))
+    return (result.get("sdv_id"), result.get("handover_wait_s"), *first)
+
+
+def _same_start(results: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether runs of one episode started alike.
+
+    The same SDV handed over at the same moment, in the same state within
+    :data:`PAIRED_START_M` and :data:`PAIRED_START_MPS`.
+    """
+    starts = [_start(r) for r in results]
+    if len({s[:2] for s in starts}) > 1:
+        return False
+    states = np.array([s[2:] for s in starts if None not in s[2:]], dtype=np.float64)
+    if len(states) < 2:
+        return True
+    spread = states.max(axis=0) - states.min(axis=0)
+    return bool(np.hypot(spread[0], spread[1]) <= PAIRED_START_M and spread[2] <= PAIRED_START_MPS)
+
+
+def _describe_start(result: Mapping[str, Any]) -> str:
+    sdv, wait, x, y, v = _start(result)
+    where = "" if x is None else f" at ({x:.1f}, {y:.1f}) m, {v:.1f} m/s"
+    return f"SDV {sdv} after {wait} s{where}"
 
 
 def compare_table(result: Mapping[str, Any]) -> str:
@@ -528,6 +589,9 @@ def compare_table(result: Mapping[str, Any]) -> str:
             cells["predictor"][i].ljust(widths["predictor"])
             + "".join(cells[c][i].rjust(widths[c]) for c in cols)
         )
+    for episode_id, starts in result.get("unpaired", {}).items():
+        ways = "; ".join(f"{name}: {start}" for name, start in starts.items())
+        lines.append(f"left out, not started alike in every run: {episode_id} ({ways})")
     return "\n".join(lines)
 
 

@@ -86,6 +86,36 @@ def test_compare_pairs_common_episodes_and_prints_a_table():
         compare(runs, baseline="lon:old", num_resamples=10)
 
 
+def _started(e, sdv="7", wait=0.0, x=10.0, y=5.0, v=8.0):
+    return {**e, "sdv_id": sdv, "handover_wait_s": wait,
+            "trace": {"x_m": [x, x + 0.8], "y_m": [y, y], "speed_mps": [v, v]}}  # fmt: skip
+
+
+def test_compare_leaves_out_episodes_that_the_runs_did_not_start_alike():
+    # SUMO repeats a warm-up only nearly: centimetres apart the runs still pair; another SDV,
+    # another handover moment or a start metres apart (another car ahead) do not.
+    lon = [_started(_episode(i, 0, 0.2, 200.0)) for i in range(5)]
+    progress = [100.0, 1000.0, 1000.0, 1000.0, 300.0]
+    cv = [_started(_episode(i, int(i == 1), 0.2, progress[i])) for i in range(5)]
+    cv[0] = _started(cv[0], y=5.0 + 0.11)
+    cv[1] = _started(cv[1], sdv="8")
+    cv[2] = _started(cv[2], wait=2.3)
+    cv[3] = _started(cv[3], x=12.0, v=9.9)
+    result = compare({"lon": lon, "cv": cv}, baseline="lon", num_resamples=50)
+    assert result["episodes"] == ["e0", "e4"]
+    assert sorted(result["unpaired"]) == ["e1", "e2", "e3"]
+    assert result["unpaired"]["e3"]["cv"] == "SDV 7 after 0.0 s at (12.0, 5.0) m, 9.9 m/s"
+    # the left-out episodes count nowhere: cv's collision (e1) and its progress there
+    assert result["metrics"]["at-fault coll./km"]["values"]["cv"]["value"] == 0.0
+    assert result["metrics"]["progress (m)"]["values"]["cv"]["value"] == pytest.approx(200.0)
+    table = compare_table(result)
+    assert table.startswith("2 paired episodes")
+    assert "left out, not started alike in every run: e2 (lon: SDV 7 after 0.0 s" in table
+    # results without a trace (older tests, hand-made files) pair by SDV and wait alone
+    bare = compare({"a": [_episode(0, 0, 0.2, 1.0)], "b": [_episode(0, 0, 0.2, 2.0)]})
+    assert bare["episodes"] == ["e0"] and bare["unpaired"] == {}
+
+
 def test_cli_compare(tmp_path, capsys):
     import json
 
