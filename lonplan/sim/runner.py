@@ -3,7 +3,9 @@
 Layout of a run folder ``out`` (one per predictor; compare folders with
 :func:`lonplan.sim.metrics.compare`):
 
-- ``run.json``: the settings (:meth:`SimConfig.to_json`), SUMO's version and API; a rerun
+- ``run.json``: the settings (:meth:`SimConfig.to_json`), SUMO's version (``sumo_version``:
+  the ``sumo`` binary's, which builds the inputs) and API (``sumo_api``, and
+  ``sumo_api_version``: the SUMO that simulates, libsumo's own where it is the API); a rerun
   with other settings on the same folder is refused.
 - ``episodes/<episode_id>.json``: one result per finished episode
   (:func:`~lonplan.sim.metrics.episode_metrics` plus the settings), written atomically;
@@ -48,7 +50,7 @@ from lonplan.sim.metrics import (
     episode_metrics,
     result_format_version,
 )
-from lonplan.sim.sumo import sumo_api
+from lonplan.sim.sumo import sumo_api, sumo_api_version
 
 RUN_FILE = "run.json"
 METRICS_FILE = "metrics.json"
@@ -276,6 +278,7 @@ def write_metrics(out: Path, config: SimConfig) -> dict[str, Any]:
         "settings": config.to_json(),
         "sumo_version": sumo_version(),
         "sumo_api": sumo_api()[1],
+        "sumo_api_version": sumo_api_version(),
         "aggregate": aggregate(episodes),
         "failed": failed,
         "episodes": episodes,
@@ -302,7 +305,12 @@ def _check_run(out: Path, config: SimConfig) -> None:
     write_text_atomic(
         path,
         json.dumps(
-            {"settings": settings, "sumo_version": sumo_version(), "sumo_api": sumo_api()[1]},
+            {
+                "settings": settings,
+                "sumo_version": sumo_version(),
+                "sumo_api": sumo_api()[1],
+                "sumo_api_version": sumo_api_version(),
+            },
             indent=1,
         ),
     )

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.metadata
 import os
 import shutil
 import sys
@@ -38,6 +39,7 @@ from lonplan.datagen.sumo_tools import (
     sumo_binary,
     sumo_home,
     sumo_tool,
+    sumo_version,
 )
 from lonplan.datagen.traffic import (
     LATERAL_RESOLUTION_M,
@@ -50,6 +52,22 @@ from lonplan.datagen.traffic import (
     write_vehicle_types,
 )
 from lonplan.errors import SimulationError
+
+
+def sumo_api_version() -> str:
+    """The version of the SUMO that runs the closed loop.
+
+    libsumo's package where it is the API (pip's libsumo can lag the ``sumo`` binary that
+    builds the networks and routes: 1.28.0 beside 1.29.0 today), else the binary's, which
+    TraCI starts.
+    """
+    _, name = sumo_api()
+    if name == "libsumo":
+        try:
+            return importlib.metadata.version("libsumo")
+        except importlib.metadata.PackageNotFoundError:
+            return "unknown"
+    return sumo_version()
 
 
 def sumo_api() -> tuple[ModuleType, str]:

@@ -53,7 +53,8 @@ def base_type_id(type_id: str) -> str:
     """The vehicle type a SUMO type id derives from.
 
     Setting a vehicle's own parameters (``vehicle.setAccel``...) gives it a type of its own,
-    ``<type>@<vehicle>``; its size and class are the base type's.
+    ``<type>@<vehicle>``, and the SDV's calm type is ``<type>@calm``; their size and class
+    are the base type's.
     """
     return type_id.split("@", 1)[0]
 
@@ -285,14 +286,29 @@ class SumoWorld:
         if calm is not None:
             # SUMO's assertive type would hand the SDV over speeding, dawdling or braking
             # harder than the planner may: until then it drives as the planner's limits do.
-            accel_mps2, decel_mps2 = calm
-            veh.setImperfection(sdv_id, 0.0)
+            veh.setType(sdv_id, self._calm_type(base_type_id(veh.getTypeID(sdv_id)), *calm))
             veh.setSpeedFactor(sdv_id, 1.0)
-            veh.setAccel(sdv_id, accel_mps2)
-            veh.setDecel(sdv_id, decel_mps2)
         if controlled:
             veh.setSpeedMode(sdv_id, 0)
             veh.setLaneChangeMode(sdv_id, 0)
+
+    def _calm_type(self, base: str, accel_mps2: float, decel_mps2: float) -> str:
+        """A copy of vehicle type ``base`` without driver imperfection, at these limits.
+
+        A type of its own, not the vehicle's parameters (``vehicle.setAccel``...): libsumo
+        1.28 does not repeat a simulation in which a vehicle got its own type
+        (``<type>@<vehicle>``) once the process has run others (grid episode 27 of a run:
+        another car in front of the SDV 0.1 s later in two of six repeats); with a copied
+        type it does (six of six).
+        """
+        calm = f"{base}@calm"
+        types = self.api.vehicletype
+        if calm not in types.getIDList():
+            types.copy(base, calm)
+            types.setImperfection(calm, 0.0)
+            types.setAccel(calm, accel_mps2)
+            types.setDecel(calm, decel_mps2)
+        return calm
 
     def take_control(self) -> None:
         """Stop SUMO from braking or steering the SDV (lonplan moves it from now on)."""

@@ -1,3 +1,4 @@
+import importlib.metadata
 import json
 from pathlib import Path
 
@@ -30,6 +31,13 @@ def test_metrics_json_has_every_key(run_dir):
         assert e["plan_cycles"] == e["cycles_with_trajectory"] == 10  # the oracle-fed planner
     assert metrics["aggregate"]["solve_time_s_p50"] is not None
     assert (run_dir / "strip_grid-3-00000.png").stat().st_size > 1000
+    # the SUMO that simulated, which pip's libsumo may give another version than the binary's
+    run = json.loads((run_dir / runner.RUN_FILE).read_text())
+    assert run["sumo_api"] == metrics["sumo_api"]
+    if run["sumo_api"] == "libsumo":
+        assert run["sumo_api_version"] == importlib.metadata.version("libsumo")
+    else:
+        assert run["sumo_api_version"] == run["sumo_version"]
 
 
 def test_rerun_skips_finished_episodes(run_dir, monkeypatch):

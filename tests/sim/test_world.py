@@ -49,3 +49,28 @@ def test_a_vehicle_enters_the_scene_with_its_full_history():
     # on full histories).
     config = SimConfig()
     assert config.radius_m - config.scene_radius_m >= config.history_s * 60.0 / 3.6
+
+
+def test_the_sdv_drives_calm_on_a_type_of_its_own_not_on_vehicle_parameters(grid_inputs, tmp_path):
+    # A vehicle's own parameters (vehicle.setAccel...) give it a type "<type>@<vehicle>",
+    # and libsumo then does not always repeat the simulation once the process has run
+    # others: the SDV's calm limits sit on a copied type.
+    from lonplan.sim.sumo import sumo_api, sumo_command
+    from lonplan.sim.world import SumoWorld, base_type_id
+
+    inputs, lane_map = grid_inputs
+    api, _ = sumo_api()
+    command = sumo_command(inputs, 40.0, tmp_path / "collisions.xml")
+    with SumoWorld(api, command, lane_map, inputs.types, 100.0) as world:
+        world.step(200)
+        sdv = world.choose_sdv(50.0)
+        assert sdv is not None
+        base = api.vehicle.getTypeID(sdv)
+        world.set_sdv(sdv, controlled=False, calm=(2.0, 3.5))
+        world.step()
+        calm = api.vehicle.getTypeID(sdv)
+        assert calm == f"{base}@calm" and base_type_id(calm) == base
+        assert api.vehicletype.getAccel(calm) == 2.0 and api.vehicletype.getDecel(calm) == 3.5
+        assert api.vehicletype.getImperfection(calm) == 0.0
+        assert api.vehicle.getSpeedFactor(sdv) == 1.0
+        assert not [t for t in api.vehicletype.getIDList() if t.endswith(f"@{sdv}")]
