@@ -474,12 +474,12 @@ def compare(
     """Paired comparison of runs (predictor -> episode results) on their common episodes.
 
     An episode pairs only where every run handed the same SDV over at the same moment and
-    in the same state (:func:`_same_start`). SUMO does not always repeat an episode's
-    warm-up, though code, seed and inputs are the same (README, closed loop: of the 110
-    episodes of the spider and grid comparisons, one was handed over with another SDV in
-    some runs, one 2.3 s later, with no car in front of it, in others), and such an
-    episode compares different situations: it is left out of the statistics and listed
-    in ``"unpaired"``.
+    in the same state (:func:`_same_start`); otherwise it compares different situations,
+    and it is left out of the statistics and listed in ``"unpaired"``. Runs made before
+    the SDV's calm limits moved onto a type of their own
+    (:meth:`~lonplan.sim.world.SumoWorld.set_sdv`) did not always repeat a warm-up: of the
+    110 episodes of the README's spider and grid comparisons, one was handed over with
+    another SDV in some runs, one 2.3 s later in others.
 
     Returns:
         ``{"baseline", "episodes" (the paired ids), "unpaired": {id: {pred: its start}},
