@@ -478,7 +478,7 @@ def compare(
     and it is left out of the statistics and listed in ``"unpaired"``. Runs made before
     the SDV's calm limits moved onto a type of their own
     (:meth:`~lonplan.sim.world.SumoWorld.set_sdv`) did not always repeat a warm-up: of the
-    110 episodes of the README's spider and grid comparisons, one was handed over with
+    160 episodes of the README's spider and grid comparisons, one was handed over with
     another SDV in some runs, one 2.3 s later in others.
 
     Returns:
