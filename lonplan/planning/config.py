@@ -130,6 +130,10 @@ class VehicleLimits:
         stop_decel_mps2: deceleration of the comfortable stop (positive number).
         emergency_decel_mps2: deceleration the stop may use when a known stop line needs it
             (positive number, at most -a_min_mps2).
+        emergency_jerk_mps3: jerk (magnitude) of a stop that not even the emergency
+            deceleration ends short of its line at the comfort jerk (:func:`~lonplan.
+            planning.fallback.comfortable_stop`): at 4 m/s^3 the brake needs 1.5 s to reach
+            6 m/s^2, and an obstacle found 6 m ahead at 6.5 m/s is hit (grid episode 84).
     """
 
     # Acceleration and jerk inside nuPlan's comfort box (a <= 2.40 m/s^2, |jerk| <= 4.13
@@ -150,6 +154,7 @@ class VehicleLimits:
     dkappa_max_1pm2: float = 0.1
     stop_decel_mps2: float = 3.0
     emergency_decel_mps2: float = 6.0
+    emergency_jerk_mps3: float = 15.0
 
     def __post_init__(self) -> None:
         owner = "VehicleLimits"
@@ -166,6 +171,11 @@ class VehicleLimits:
             dkappa_max_1pm2=self.dkappa_max_1pm2,
             stop_decel_mps2=self.stop_decel_mps2,
             emergency_decel_mps2=self.emergency_decel_mps2,
+        )
+        _require(
+            self.emergency_jerk_mps3 >= max(-self.jerk_min_mps3, self.jerk_max_mps3),
+            f"{owner}.emergency_jerk_mps3 ({self.emergency_jerk_mps3}) must be at least the "
+            f"jerk range's magnitude ({self.jerk_min_mps3}, {self.jerk_max_mps3})",
         )
         _require(self.a_min_mps2 < 0, f"{owner}.a_min_mps2 must be < 0, got {self.a_min_mps2}")
         _require(

@@ -11,7 +11,9 @@ D is); if even releasing the brake at the jerk limit would stop it, the profile 
 and stops where the speed reaches 0 (the acceleration then steps to 0). With a stop line at
 distance d ahead (a blocking obstacle), D is raised from ``stop_decel_mps2`` towards
 ``emergency_decel_mps2`` (bisection on the closed-form stopping distance) until the stop
-ends before it, if it can.
+ends before it, if it can; if it cannot, the stop brakes at ``emergency_decel_mps2`` with
+the jerk range widened to ``emergency_jerk_mps3`` (the comfort jerk takes 1.5 s to build
+6 m/s^2), to end as short of the line as it can.
 
 Previous plan. The last plan's (s, v, a) at times ``t + elapsed``, with s re-based to 0 now;
 past its horizon it continues with the comfortable stop from its last state.
@@ -21,6 +23,7 @@ Shapes: T samples.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -122,6 +125,9 @@ def comfortable_stop(
     if math.isfinite(stop_within_m) and stop_distance(v0, a0, decel, limits) > stop_within_m:
         lo, hi = decel, limits.emergency_decel_mps2
         if stop_distance(v0, a0, hi, limits) > stop_within_m:
+            # Not even so does it end short: brake at once, at the emergency jerk.
+            jerk = limits.emergency_jerk_mps3
+            limits = dataclasses.replace(limits, jerk_min_mps3=-jerk, jerk_max_mps3=jerk)
             decel = hi
         else:
             for _ in range(40):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -78,9 +79,16 @@ def test_stop_before_a_line_raises_the_deceleration_only_as_needed():
     assert LIMITS.stop_decel_mps2 < decel <= LIMITS.emergency_decel_mps2
     assert s[-1] <= free - 8.0 + 1e-3
     assert within_limits(v, a)
-    # A line too close for the emergency deceleration: the hardest allowed stop.
+    # A line too close for the emergency deceleration: the hardest allowed stop, braking at
+    # the emergency jerk (at the comfort jerk it would stop metres further on).
     s, v, a, decel = comfortable_stop(15.0, 0.0, LIMITS, TIMES, stop_within_m=5.0)
-    assert decel == LIMITS.emergency_decel_mps2 and s[-1] > 5.0 and within_limits(v, a)
+    assert decel == LIMITS.emergency_decel_mps2 and s[-1] > 5.0
+    hard = dataclasses.replace(
+        LIMITS, jerk_min_mps3=-LIMITS.emergency_jerk_mps3, jerk_max_mps3=LIMITS.emergency_jerk_mps3
+    )
+    assert within_limits(v, a, hard) and not within_limits(v, a)
+    at_comfort_jerk = stop_distance(15.0, 0.0, LIMITS.emergency_decel_mps2, LIMITS)
+    assert s[-1] < at_comfort_jerk - 3.0
 
 
 def test_shifted_profile_rebases_and_extends_with_a_stop():

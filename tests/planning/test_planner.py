@@ -53,16 +53,22 @@ def run(others=(), lane_map=None, probability=1.0, occupancy=True, planner=None,
     return sc, movers, result
 
 
-def assert_sane(result: PlanResult, tol: float = 0.06) -> None:
-    """Finite, v >= 0, acceleration and jerk within the limits (QP tolerances)."""
+def assert_sane(result: PlanResult, tol: float = 0.06, jerk_mps3: float | None = None) -> None:
+    """Finite, v >= 0, acceleration and jerk within the limits (QP tolerances).
+
+    ``jerk_mps3``: the jerk's magnitude limit, if not the comfort range (emergency stops).
+    """
+    lo, hi = (
+        (LIM.jerk_min_mps3, LIM.jerk_max_mps3) if jerk_mps3 is None else (-jerk_mps3, jerk_mps3)
+    )
     tr = result.trajectory
     for name in ("xy_m", "v_mps", "a_mps2", "jerk_mps3", "s_m", "l_m", "kappa", "heading_rad"):
         assert np.isfinite(getattr(tr, name)).all(), name
     assert (tr.v_mps >= 0).all()
     assert (tr.a_mps2[1:] >= LIM.a_min_mps2 - tol).all()
     assert (tr.a_mps2[1:] <= LIM.a_max_mps2 + tol).all()
-    assert (tr.jerk_mps3[:-1] >= LIM.jerk_min_mps3 - 10 * tol).all()
-    assert (tr.jerk_mps3[:-1] <= LIM.jerk_max_mps3 + 10 * tol).all()
+    assert (tr.jerk_mps3[:-1] >= lo - 10 * tol).all()
+    assert (tr.jerk_mps3[:-1] <= hi + 10 * tol).all()
     assert (np.diff(tr.s_m) >= -1e-9).all()
 
 
@@ -150,7 +156,9 @@ def test_obstacle_across_the_road_too_close_gives_a_comfortable_stop():
     assert result.decisions["wall"] is Decision.STOP
     assert "comfortable stop" in (result.fallback_reason or "")
     tr = result.trajectory
-    assert_sane(result, tol=1e-6)
+    # Too close even for the emergency deceleration at the comfort jerk: it brakes at once.
+    assert_sane(result, tol=1e-6, jerk_mps3=LIM.emergency_jerk_mps3)
+    assert tr.jerk_mps3.min() < LIM.jerk_min_mps3 - 1.0
     assert tr.v_mps[-1] == 0.0 and tr.a_mps2[-1] == 0.0
     assert (tr.a_mps2 >= -LIM.emergency_decel_mps2 - 1e-9).all()
     # It cannot stop before the stop line: the result says so instead of hiding it.
