@@ -14,7 +14,7 @@ references.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from lonplan.errors import ConfigError
 
@@ -191,6 +191,11 @@ class VehicleLimits:
             f"{owner}: need stop_decel_mps2 ({self.stop_decel_mps2}) <= emergency_decel_mps2 "
             f"({self.emergency_decel_mps2}) <= -a_min_mps2 ({-self.a_min_mps2})",
         )
+
+    def at_emergency_jerk(self) -> VehicleLimits:
+        """These limits with the jerk range widened to +-``emergency_jerk_mps3``."""
+        jerk = self.emergency_jerk_mps3
+        return replace(self, jerk_min_mps3=-jerk, jerk_max_mps3=jerk)
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,6 @@ Shapes: T samples.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -126,8 +125,7 @@ def comfortable_stop(
         lo, hi = decel, limits.emergency_decel_mps2
         if stop_distance(v0, a0, hi, limits) > stop_within_m:
             # Not even so does it end short: brake at once, at the emergency jerk.
-            jerk = limits.emergency_jerk_mps3
-            limits = dataclasses.replace(limits, jerk_min_mps3=-jerk, jerk_max_mps3=jerk)
+            limits = limits.at_emergency_jerk()
             decel = hi
         else:
             for _ in range(40):

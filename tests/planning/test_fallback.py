@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 
 import numpy as np
@@ -83,10 +82,7 @@ def test_stop_before_a_line_raises_the_deceleration_only_as_needed():
     # the emergency jerk (at the comfort jerk it would stop metres further on).
     s, v, a, decel = comfortable_stop(15.0, 0.0, LIMITS, TIMES, stop_within_m=5.0)
     assert decel == LIMITS.emergency_decel_mps2 and s[-1] > 5.0
-    hard = dataclasses.replace(
-        LIMITS, jerk_min_mps3=-LIMITS.emergency_jerk_mps3, jerk_max_mps3=LIMITS.emergency_jerk_mps3
-    )
-    assert within_limits(v, a, hard) and not within_limits(v, a)
+    assert within_limits(v, a, LIMITS.at_emergency_jerk()) and not within_limits(v, a)
     at_comfort_jerk = stop_distance(15.0, 0.0, LIMITS.emergency_decel_mps2, LIMITS)
     assert s[-1] < at_comfort_jerk - 3.0
 
