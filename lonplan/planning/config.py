@@ -219,6 +219,10 @@ class PathQPConfig:
         occupancy_probe_m: lateral step of the finite differences on the occupancy layer.
         lateral_margin_m: clearance kept from lane edges and static obstacles.
         static_speed_mps: actors slower than this are static: hard lateral bounds.
+        static_release_mps: ... and an actor the recent previous plan took as static
+            stays static until it is this fast (hysteresis: a creeping cyclist that
+            flipped between a static actor to pass and a moving one to yield to every
+            few cycles kept speed, then braked, then kept speed again).
     """
 
     ds_m: float = 1.0
@@ -234,6 +238,7 @@ class PathQPConfig:
     occupancy_probe_m: float = 0.5
     lateral_margin_m: float = 0.3
     static_speed_mps: float = 0.5
+    static_release_mps: float = 1.0
 
     def __post_init__(self) -> None:
         owner = "PathQPConfig"
@@ -252,6 +257,11 @@ class PathQPConfig:
             static_speed_mps=self.static_speed_mps,
         )
         _require(self.w_l + self.w_ref > 0, f"{owner}: w_l + w_ref must be > 0")
+        _require(
+            self.static_release_mps >= self.static_speed_mps,
+            f"{owner}: static_release_mps ({self.static_release_mps}) must be >= "
+            f"static_speed_mps ({self.static_speed_mps})",
+        )
         _require(
             self.length_m / self.ds_m >= 4,
             f"{owner}: length_m / ds_m must give at least 4 knots, got {self.length_m / self.ds_m}",

@@ -82,7 +82,7 @@ import numpy as np
 from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
-from lonplan.planning.config import PLAN_DEFAULT, PlanConfig, VehicleLimits
+from lonplan.planning.config import PLAN_DEFAULT, PathQPConfig, PlanConfig, VehicleLimits
 from lonplan.planning.fallback import comfortable_stop, shifted_profile, stop_distance
 from lonplan.planning.obstacles import LateralBounds, StaticActor, first_contact, lateral_bounds
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
@@ -476,7 +476,7 @@ class Planner:
                 f"{list(ref.lane_ids)} (at s = {s0:.1f} m): wrong route_lanes?"
             )
         knots: FloatArray = s0 + np.arange(cfg.path.num_knots, dtype=np.float64) * cfg.path.ds_m
-        statics = _static_actors(scene, t, cfg.path.static_speed_mps)
+        statics = _static_actors(scene, t, cfg.path, self._static_memory(scene, t))
         bounds = lateral_bounds(
             ref, knots, l0, ego.length_m, ego.width_m, statics, cfg.path, max(ego.v_mps, 0.0)
         )
@@ -638,6 +638,7 @@ class Planner:
             t_index=t,
             time_s=float(scene.timestamps_s[t]),
             decision_memory=memory,
+            static_ids=frozenset(a.actor_id for a in statics),
         )
 
     # --- lateral --------------------------------------------------------------------------
@@ -803,6 +804,11 @@ class Planner:
         now = float(scene.timestamps_s[t])
         keep = self.config.speed.decision_memory_s
         return tuple(r for r in recent[0].decision_memory if now - r.time_s <= keep)
+
+    def _static_memory(self, scene: Scene, t: int) -> frozenset[str]:
+        """The actors that the recent previous plan took as static."""
+        recent = self._recent_previous(scene, t)
+        return frozenset() if recent is None else recent[0].static_ids
 
     def _continued_curvature(self, scene: Scene, t: int, ego: EgoState) -> float | None:
         """The previous plan's path curvature where the ego is now, if any.
@@ -1007,12 +1013,20 @@ class Planner:
 # --- helpers ------------------------------------------------------------------------------
 
 
-def _static_actors(scene: Scene, t: int, speed_mps: float) -> list[StaticActor]:
+def _static_actors(
+    scene: Scene, t: int, pc: PathQPConfig, was_static: frozenset[str]
+) -> list[StaticActor]:
+    """The actors that are static at step ``t``, with hysteresis.
+
+    Slower than ``pc.static_speed_mps``, or slower than ``pc.static_release_mps`` and
+    static in the recent previous plan (``was_static``); the SDV and invalid tracks never.
+    """
     out = []
     for actor_id, track in scene.tracks.items():
         if actor_id == scene.sdv_id or not track.valid[t]:
             continue
-        if track.speed_mps[t] < speed_mps:
+        limit = pc.static_release_mps if actor_id in was_static else pc.static_speed_mps
+        if track.speed_mps[t] < limit:
             out.append(
                 StaticActor(
                     actor_id,

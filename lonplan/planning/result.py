@@ -219,6 +219,9 @@ class PlanResult:
         decision_memory: the footprints' last YIELDs and OVERTAKEs within
             ``SpeedQPConfig.decision_memory_s``: what the next cycle's yield / overtake
             test keeps with hysteresis.
+        static_ids: the actors this plan took as static (hard lateral bounds and stop
+            fences, not ST footprints): what the next cycle keeps static up to
+            ``PathQPConfig.static_release_mps``.
     """
 
     status: PlanStatus
@@ -235,6 +238,7 @@ class PlanResult:
     t_index: int
     time_s: float
     decision_memory: tuple[RememberedDecision, ...] = field(default=(), repr=False)
+    static_ids: frozenset[str] = field(default=frozenset(), repr=False)
 
     @property
     def ok(self) -> bool:

@@ -230,9 +230,8 @@ def plan_footprints(
     """The ST footprints of the moving actors on a plan's path, as the speed QP saw them.
 
     Rebuilt from the plan's path (:func:`lonplan.planning.st.st_footprints`) for figures,
-    with the planner's rule for what is static: the SDV and the actors slower than
-    ``config.path.static_speed_mps`` at the plan's step (the path QP's bounds and stop
-    fences handle those) are left out.
+    without the SDV and the actors that the plan took as static (``result.static_ids``:
+    the path QP's bounds and stop fences handle those).
 
     Args:
         scene: the scene planned on.
@@ -240,15 +239,9 @@ def plan_footprints(
         trajectories: the cost map's timed trajectories (``CostMap.trajectories``).
         config: the planner's configuration (speed QP steps, corridor margin).
     """
-    t = result.t_index
     times = np.arange(config.speed.num_steps, dtype=np.float64) * config.speed.dt_s
     ego_path = EgoPath(result.path.arc_m, result.path.xy_m, result.path.heading_rad)
-    static = {
-        a
-        for a, track in scene.tracks.items()
-        if track.valid[t] and track.speed_mps[t] < config.path.static_speed_mps
-    }
-    skip = frozenset({result.sdv_id, *static})
+    skip = frozenset({result.sdv_id, *result.static_ids})
     sdv = scene.track(result.sdv_id)
     half_w = sdv.width_m / 2 + config.speed.corridor_margin_m
     return st_footprints(

@@ -115,6 +115,32 @@ def test_nudges_around_a_stopped_car_on_the_lane_edge():
     assert_sane(result)
 
 
+@pytest.mark.parametrize("v, kept", [(0.7, True), (1.2, False)], ids=["creeping", "riding"])
+def test_an_actor_the_last_plan_took_as_static_stays_static_until_it_is_fast(v, kept):
+    """Hysteresis of what is static: a cyclist creeping at 0.7 m/s on the lane edge is a
+    moving actor to a fresh planner, but stays an actor to pass (NUDGE_LEFT) after a recent
+    plan that took it as static, up to ``static_release_mps``."""
+    pc = PLAN_DEFAULT.path
+    assert pc.static_speed_mps < 0.7 < pc.static_release_mps < 1.2
+    cyclist = moving("cyc", 70.0, -1.3, v, kind=ActorKind.CYCLIST, size=(1.8, 0.7))
+    planner = Planner()
+    _, _, fresh = run([cyclist], planner=planner)
+    assert "cyc" not in fresh.static_ids and fresh.decisions.get("cyc") is not Decision.NUDGE_LEFT
+    was_static = frozenset({"cyc"})
+    planner.previous = dataclasses.replace(fresh, time_s=fresh.time_s - 0.2, static_ids=was_static)
+    _, _, again = run([cyclist], planner=planner)
+    assert ("cyc" in again.static_ids) is kept
+    assert (again.decisions.get("cyc") is Decision.NUDGE_LEFT) is kept
+    assert_sane(again)
+    # A stale plan (or another SDV's) holds nothing over.
+    stale = fresh.time_s - PLAN_DEFAULT.previous_plan_max_age_s - 0.1
+    planner.previous = dataclasses.replace(fresh, time_s=stale, static_ids=was_static)
+    _, _, later = run([cyclist], planner=planner)
+    assert "cyc" not in later.static_ids
+    with pytest.raises(ConfigError, match="static_release_mps"):
+        dataclasses.replace(pc, static_release_mps=0.4)
+
+
 def test_stopped_car_leaving_no_room_is_a_stop_fence():
     parked = moving("parked", 70.0, -1.3, 0.0)
     _, _, result = run([parked], lane_map=single_lane())
