@@ -9,7 +9,9 @@ to wait at that link's stop line, and holds its trajectory there, when
   not a priority green (``G``) now, or its signal shows red or yellow now
   (``link_states``: junction-entry lane -> SUMO link state, from the simulation);
 - it can still stop: its front is short of the stop line by at least its braking distance
-  at ``decel_mps2``; nearer or faster it is committed and keeps its timing;
+  at ``decel_mps2``, or at the deceleration it already brakes at where that is harder (a
+  driver braking at 4.5 m/s^2 towards its line is stopping or slowing to turn, not
+  committed); nearer or faster it is committed and keeps its timing;
 - it is not on the ego's route before the junction: a lead car's turn is no crossing, and a
   lead car held at the line would be a stopped car ahead of the ego;
 - it is not already at a give-way line (:data:`AT_LINE_M`), waiting or starting: such a
@@ -61,7 +63,8 @@ def hold_at_stop_lines(
         route_lanes: the ego's route, its current lane first.
         link_states: junction-entry lane -> SUMO link state of its signal now
             (:data:`STOP_STATES` stop); lanes without a signal are left out.
-        decel_mps2: the braking at which an actor can still stop for its line.
+        decel_mps2: the braking at which an actor can still stop for its line (or its own,
+            where it already brakes harder).
 
     Returns:
         actor id -> trajectories, the unchanged ones the same objects.
@@ -121,7 +124,8 @@ def _held(
     # The center's arc length with the front at the line: also the front's distance to it.
     at_line_m = float(traj.lane_start_s_m[entry]) - traj.length_m / 2
     v0 = float(traj.v_mps[0])
-    if not gives_way or v0**2 / (2 * decel_mps2) > at_line_m:
+    braking = max(decel_mps2, -float(traj.a_mps2[0]))
+    if not gives_way or v0**2 / (2 * braking) > at_line_m:
         return traj
     if at_line_m < AT_LINE_M and signal not in STOP_STATES:
         return traj  # waiting there, it goes when it judges the gap: the ego cannot know when

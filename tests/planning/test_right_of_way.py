@@ -105,6 +105,18 @@ def test_the_car_keeps_its_timing_where_it_need_not_or_cannot_give_way(case):
     assert held(traj, lane_map, route, states) is traj
 
 
+@pytest.mark.parametrize("a0, waits", [(0.0, False), (-2.0, False), (-4.5, True)])
+def test_a_car_braking_harder_than_the_give_way_deceleration_can_still_stop(a0, waits):
+    """Front 12.75 m short of its line at 10 m/s: braking at 3 m/s^2 needs 16.7 m, so a car
+    keeping its speed (or braking softer) is committed; one already braking at 4.5 m/s^2
+    stops within 11.1 m, and waits there."""
+    _, traj = cross_car(-20.0)
+    a = traj.a_mps2.copy()
+    a[0] = a0
+    traj = dataclasses.replace(traj, a_mps2=a)
+    assert (held(traj) is not traj) is waits
+
+
 @pytest.mark.parametrize("state", ["r", "y", "u"])
 def test_a_red_or_yellow_signal_holds_a_car_that_has_right_of_way_otherwise(state):
     """Also one already at its line; a green without priority ("g") keeps the junction's
