@@ -219,10 +219,11 @@ class PathQPConfig:
         occupancy_probe_m: lateral step of the finite differences on the occupancy layer.
         lateral_margin_m: clearance kept from lane edges and static obstacles.
         static_speed_mps: actors slower than this are static: hard lateral bounds.
-        static_release_mps: ... and an actor the recent previous plan took as static
-            stays static until it is this fast (hysteresis: a creeping cyclist that
-            flipped between a static actor to pass and a moving one to yield to every
-            few cycles kept speed, then braked, then kept speed again).
+        static_release_mps: ... and a non-vehicle (cyclist, pedestrian) that the recent
+            previous plan took as static stays static until it is this fast (hysteresis:
+            a creeping cyclist that flipped between a static actor to pass and a moving
+            one to yield to every few cycles kept speed, then braked, then kept speed
+            again). Vehicles get none: one starting off is pulling out.
     """
 
     ds_m: float = 1.0

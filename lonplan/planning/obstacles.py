@@ -44,7 +44,8 @@ from lonplan.planning.reference_line import ReferenceLine
 from lonplan.planning.result import Decision
 from lonplan.scene import ActorKind
 
-_VEHICLES = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLIST})
+VEHICLE_KINDS = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCLIST})
+"""Kinds that stop rather than pass in the ego's lane, and start off quickly."""
 EXTRA_CLEARANCE_M = 0.5
 RAMP_M = 10.0
 RECOVER_S = 3.0
@@ -161,7 +162,7 @@ def lateral_bounds(
         left_ok = bool((need_left <= up_w).all())
         right_ok = bool((need_right >= lo_w).all())
         straddles = l_lo < 0.0 < l_hi
-        if (actor.kind in _VEHICLES and straddles) or not (left_ok or right_ok):
+        if (actor.kind in VEHICLE_KINDS and straddles) or not (left_ok or right_ok):
             decisions[actor.actor_id] = Decision.STOP
             fences[actor.actor_id] = s_lo
             continue

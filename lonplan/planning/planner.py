@@ -84,7 +84,13 @@ from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
 from lonplan.planning.config import PLAN_DEFAULT, PathQPConfig, PlanConfig, VehicleLimits
 from lonplan.planning.fallback import comfortable_stop, shifted_profile, stop_distance
-from lonplan.planning.obstacles import LateralBounds, StaticActor, first_contact, lateral_bounds
+from lonplan.planning.obstacles import (
+    VEHICLE_KINDS,
+    LateralBounds,
+    StaticActor,
+    first_contact,
+    lateral_bounds,
+)
 from lonplan.planning.qp import PathQP, PathQPData, QPResult, QPStatus, SpeedQP, SpeedQPData
 from lonplan.planning.reference_line import ReferenceLine, route_from_log
 from lonplan.planning.result import (
@@ -1016,16 +1022,21 @@ class Planner:
 def _static_actors(
     scene: Scene, t: int, pc: PathQPConfig, was_static: frozenset[str]
 ) -> list[StaticActor]:
-    """The actors that are static at step ``t``, with hysteresis.
+    """The actors that are static at step ``t``, with hysteresis for all but vehicles.
 
-    Slower than ``pc.static_speed_mps``, or slower than ``pc.static_release_mps`` and
-    static in the recent previous plan (``was_static``); the SDV and invalid tracks never.
+    Slower than ``pc.static_speed_mps``, or, a cyclist, pedestrian or other non-vehicle,
+    slower than ``pc.static_release_mps`` and static in the recent previous plan
+    (``was_static``); the SDV and invalid tracks never. A vehicle gets no hysteresis: one
+    starting off from the lane edge is pulling out, and must be a moving actor (its
+    timed paths) as soon as it moves (grid episodes 31 and 67, where it was not: a near
+    miss each).
     """
     out = []
     for actor_id, track in scene.tracks.items():
         if actor_id == scene.sdv_id or not track.valid[t]:
             continue
-        limit = pc.static_release_mps if actor_id in was_static else pc.static_speed_mps
+        held = actor_id in was_static and track.kind not in VEHICLE_KINDS
+        limit = pc.static_release_mps if held else pc.static_speed_mps
         if track.speed_mps[t] < limit:
             out.append(
                 StaticActor(

@@ -115,14 +115,24 @@ def test_nudges_around_a_stopped_car_on_the_lane_edge():
     assert_sane(result)
 
 
-@pytest.mark.parametrize("v, kept", [(0.7, True), (1.2, False)], ids=["creeping", "riding"])
-def test_an_actor_the_last_plan_took_as_static_stays_static_until_it_is_fast(v, kept):
+@pytest.mark.parametrize(
+    "v, kind, kept",
+    [
+        (0.7, ActorKind.CYCLIST, True),
+        (1.2, ActorKind.CYCLIST, False),
+        (0.7, ActorKind.VEHICLE, False),
+    ],
+    ids=["creeping", "riding", "car-pulling-out"],
+)
+def test_a_non_vehicle_the_last_plan_took_as_static_stays_static_until_it_is_fast(v, kind, kept):
     """Hysteresis of what is static: a cyclist creeping at 0.7 m/s on the lane edge is a
     moving actor to a fresh planner, but stays an actor to pass (NUDGE_LEFT) after a recent
-    plan that took it as static, up to ``static_release_mps``."""
+    plan that took it as static, up to ``static_release_mps``; a car starting off there
+    is pulling out, and moving at once."""
     pc = PLAN_DEFAULT.path
     assert pc.static_speed_mps < 0.7 < pc.static_release_mps < 1.2
-    cyclist = moving("cyc", 70.0, -1.3, v, kind=ActorKind.CYCLIST, size=(1.8, 0.7))
+    size = (1.8, 0.7) if kind is ActorKind.CYCLIST else (4.5, 1.9)
+    cyclist = moving("cyc", 70.0, -1.3, v, kind=kind, size=size)
     planner = Planner()
     _, _, fresh = run([cyclist], planner=planner)
     assert "cyc" not in fresh.static_ids and fresh.decisions.get("cyc") is not Decision.NUDGE_LEFT
