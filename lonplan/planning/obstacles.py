@@ -9,7 +9,8 @@ corridor's in a cosine fade: an ego outside its corridor (logs, a lane change, a
 that is not on the route) does not make the QP infeasible at once; at speed, a lateral
 correction within the curvature limits needs tens of metres.
 
-Static actors (slower than ``PathQPConfig.static_speed_mps``), nearest first. Each box is
+Static actors (slower than ``PathQPConfig.static_speed_mps``; non-vehicles that the last
+plan took as static, slower than ``static_release_mps``), nearest first. Each box is
 projected into the Frenet frame (its corners' s and l); it constrains the knots within
 half the ego's length plus the margin of its s-range. The rule:
 

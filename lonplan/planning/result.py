@@ -220,8 +220,8 @@ class PlanResult:
             ``SpeedQPConfig.decision_memory_s``: what the next cycle's yield / overtake
             test keeps with hysteresis.
         static_ids: the actors this plan took as static (hard lateral bounds and stop
-            fences, not ST footprints): what the next cycle keeps static up to
-            ``PathQPConfig.static_release_mps``.
+            fences, not ST footprints): the non-vehicles among them the next cycle keeps
+            static up to ``PathQPConfig.static_release_mps``.
     """
 
     status: PlanStatus

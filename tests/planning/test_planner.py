@@ -132,20 +132,20 @@ def test_a_non_vehicle_the_last_plan_took_as_static_stays_static_until_it_is_fas
     pc = PLAN_DEFAULT.path
     assert pc.static_speed_mps < 0.7 < pc.static_release_mps < 1.2
     size = (1.8, 0.7) if kind is ActorKind.CYCLIST else (4.5, 1.9)
-    cyclist = moving("cyc", 70.0, -1.3, v, kind=kind, size=size)
+    actor = moving("cyc", 70.0, -1.3, v, kind=kind, size=size)
     planner = Planner()
-    _, _, fresh = run([cyclist], planner=planner)
+    _, _, fresh = run([actor], planner=planner)
     assert "cyc" not in fresh.static_ids and fresh.decisions.get("cyc") is not Decision.NUDGE_LEFT
     was_static = frozenset({"cyc"})
     planner.previous = dataclasses.replace(fresh, time_s=fresh.time_s - 0.2, static_ids=was_static)
-    _, _, again = run([cyclist], planner=planner)
+    _, _, again = run([actor], planner=planner)
     assert ("cyc" in again.static_ids) is kept
     assert (again.decisions.get("cyc") is Decision.NUDGE_LEFT) is kept
     assert_sane(again)
     # A stale plan (or another SDV's) holds nothing over.
     stale = fresh.time_s - PLAN_DEFAULT.previous_plan_max_age_s - 0.1
     planner.previous = dataclasses.replace(fresh, time_s=stale, static_ids=was_static)
-    _, _, later = run([cyclist], planner=planner)
+    _, _, later = run([actor], planner=planner)
     assert "cyc" not in later.static_ids
     with pytest.raises(ConfigError, match="static_release_mps"):
         dataclasses.replace(pc, static_release_mps=0.4)
