@@ -276,9 +276,7 @@ def write_metrics(out: Path, config: SimConfig) -> dict[str, Any]:
         "format": "lonplan_closed_loop",
         "format_version": METRICS_FORMAT_VERSION,
         "settings": config.to_json(),
-        "sumo_version": sumo_version(),
-        "sumo_api": sumo_api()[1],
-        "sumo_api_version": sumo_api_version(),
+        **_sumo_versions(),
         "aggregate": aggregate(episodes),
         "failed": failed,
         "episodes": episodes,
@@ -304,13 +302,14 @@ def _check_run(out: Path, config: SimConfig) -> None:
             )
     write_text_atomic(
         path,
-        json.dumps(
-            {
-                "settings": settings,
-                "sumo_version": sumo_version(),
-                "sumo_api": sumo_api()[1],
-                "sumo_api_version": sumo_api_version(),
-            },
-            indent=1,
-        ),
+        json.dumps({"settings": settings, **_sumo_versions()}, indent=1),
     )
+
+
+def _sumo_versions() -> dict[str, str]:
+    """The SUMO that built the inputs (the binary), the API, and the SUMO that simulated."""
+    return {
+        "sumo_version": sumo_version(),
+        "sumo_api": sumo_api()[1],
+        "sumo_api_version": sumo_api_version(),
+    }
