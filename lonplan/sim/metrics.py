@@ -479,7 +479,8 @@ def compare(
     the SDV's calm limits moved onto a type of their own
     (:meth:`~lonplan.sim.world.SumoWorld.set_sdv`) did not always repeat a warm-up: of the
     160 episodes of the README's spider and grid comparisons, one was handed over with
-    another SDV in some runs, one 2.3 s later in others.
+    another SDV in some runs, one 2.3 s later in others; runs made since still did so
+    once (grid episode 27 in the oracle's run at 875c9ba).
 
     Returns:
         ``{"baseline", "episodes" (the paired ids), "unpaired": {id: {pred: its start}},

@@ -299,7 +299,9 @@ class SumoWorld:
         1.28 does not repeat a simulation in which a vehicle got its own type
         (``<type>@<vehicle>``) once the process has run others (grid episode 27 of a run:
         another car in front of the SDV 0.1 s later in two of six repeats); with a copied
-        type it does (six of six).
+        type it did in six of six repeats, though not in every run since (the oracle's
+        grid run at 875c9ba handed episode 27 over 2.3 s later than the others: some other
+        state survives a worker's episodes).
         """
         calm = f"{base}@calm"
         types = self.api.vehicletype
