@@ -24,6 +24,7 @@ Shapes: T samples.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +32,25 @@ from lonplan.geometry import FloatArray
 from lonplan.planning.config import VehicleLimits
 
 Segments = list[tuple[float, float]]  # (duration s, jerk m/s^3)
+
+
+class StopProfile(NamedTuple):
+    """A stop's (s, v, a) (T,), its peak deceleration and the braking jerk it ramps with."""
+
+    s_m: FloatArray
+    v_mps: FloatArray
+    a_mps2: FloatArray
+    decel_mps2: float
+    jerk_mps3: float
+
+    def describe(self, limits: VehicleLimits) -> str:
+        """The reason's words: a comfortable or an emergency stop, and a widened jerk."""
+        if self.decel_mps2 <= limits.stop_decel_mps2:
+            return f"comfortable stop at {self.decel_mps2:.1f} m/s^2"
+        text = f"emergency stop at {self.decel_mps2:.1f} m/s^2"
+        if self.jerk_mps3 > -limits.jerk_min_mps3:
+            text += f", jerk {self.jerk_mps3:.0f} m/s^3"
+        return text
 
 
 def _ramp_dv(a0: float, peak: float, j_min: float, j_max: float) -> float:
@@ -108,8 +128,8 @@ def comfortable_stop(
     limits: VehicleLimits,
     times_s: FloatArray,
     stop_within_m: float = math.inf,
-) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-    """(s, v, a) (T,) of the comfortable stop and the peak deceleration it uses.
+) -> StopProfile:
+    """The comfortable stop's (s, v, a) (T,), or, before a line, the stop that ends short of it.
 
     Args:
         v0: the ego's speed now (>= 0).
@@ -136,7 +156,7 @@ def comfortable_stop(
             decel = hi
     seg = stop_segments(v0, a0, decel, limits.jerk_min_mps3, limits.jerk_max_mps3)
     s, v, a = evaluate_segments(v0, a0, seg, times_s)
-    return s, v, a, decel
+    return StopProfile(s, v, a, decel, -limits.jerk_min_mps3)
 
 
 def shifted_profile(
@@ -160,7 +180,7 @@ def shifted_profile(
     a = np.interp(tq, t_prev_s, a_prev_mps2)
     past = tq > end
     if past.any():
-        s_stop, v_stop, a_stop, _ = comfortable_stop(
+        s_stop, v_stop, a_stop, _, _ = comfortable_stop(
             float(v_prev_mps[-1]), float(a_prev_mps2[-1]), limits, tq[past] - end
         )
         s[past] = float(s_prev_m[-1]) + s_stop

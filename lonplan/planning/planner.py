@@ -46,7 +46,8 @@ A cycle (:meth:`Planner.plan`):
    previous plan's speed profile shifted to now, if it is recent, matches the ego's speed
    and respects the hard bounds (FALLBACK_PREVIOUS) -> a jerk-limited comfortable stop
    (FALLBACK_STOP; :func:`comfortable_stop`) along the path, ending before the tightest
-   hard upper bound where the emergency deceleration allows.
+   hard upper bound where the emergency deceleration allows (the reason then says
+   "emergency stop", with the jerk where even that was widened).
    The QPs of a cycle share an ADMM iteration budget (``path_iterations_per_cycle`` of
    the path QPs, ``qp_iterations_per_cycle`` in all): a solve stops at what is left, and
    a spent budget moves the chain on, as a deadline would, but reproducibly. The two plans
@@ -618,13 +619,11 @@ class Planner:
         if profile is None:
             # Stop before the tightest hard upper bound (fences, path end, actors).
             within = float(np.min(sb.hard_upper_m[1:]))
-            s_stop, v_stop, a_stop, decel = comfortable_stop(
-                v0, a0, cfg.limits, times, stop_within_m=within
-            )
-            profile = (s_stop, v_stop, a_stop)
+            stop = comfortable_stop(v0, a0, cfg.limits, times, stop_within_m=within)
+            profile = (stop.s_m, stop.v_mps, stop.a_mps2)
             stage.worse(
                 PlanStatus.FALLBACK_STOP,
-                f"no feasible speed profile; comfortable stop at {decel:.1f} m/s^2",
+                f"no feasible speed profile; {stop.describe(cfg.limits)}",
             )
         trajectory = _compose(path, profile, times)
         s_done = trajectory.s_m

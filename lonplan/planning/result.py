@@ -24,7 +24,8 @@ class PlanStatus(str, enum.Enum):
     hard actor constraints and solved with them moved within the hardest braking's reach,
     or softened (stop fences and limits still hard; ``PlanResult.violations`` lists the
     original bounds it breaks). FALLBACK_PREVIOUS: the previous plan's speed profile,
-    shifted to now. FALLBACK_STOP: a jerk-limited comfortable stop (see
+    shifted to now. FALLBACK_STOP: a jerk-limited comfortable stop, or an emergency one
+    where a hard bound is too close for it (the reason says which; see
     ``PlanResult.violations`` for what it could not respect).
     """
 

@@ -39,7 +39,7 @@ def within_limits(v, a, limits=LIMITS, dt=0.1, tol=1e-6):
     ],
 )
 def test_stop_ends_at_rest_within_limits(v0, a0):
-    s, v, a, decel = comfortable_stop(v0, a0, LIMITS, TIMES)
+    s, v, a, decel, _ = comfortable_stop(v0, a0, LIMITS, TIMES)
     assert np.isfinite(s).all() and np.isfinite(v).all() and np.isfinite(a).all()
     assert decel == LIMITS.stop_decel_mps2
     assert within_limits(v, a)
@@ -51,7 +51,7 @@ def test_stop_ends_at_rest_within_limits(v0, a0):
 
 def test_braking_ego_that_would_stop_while_releasing_stops_with_an_acceleration_step():
     # 0.3 m/s at -2 m/s^2: releasing the brake at the jerk limit loses 0.33 m/s.
-    _, v, a, _ = comfortable_stop(0.3, -2.0, LIMITS, TIMES)
+    _, v, a, _, _ = comfortable_stop(0.3, -2.0, LIMITS, TIMES)
     k = int(np.argmax(v == 0.0))
     assert 0 < k and (v[k:] == 0).all() and (a[k:] == 0).all()
     assert within_limits(v[:k], a[:k]) and (np.diff(a[:k]) > 0).all()
@@ -60,7 +60,7 @@ def test_braking_ego_that_would_stop_while_releasing_stops_with_an_acceleration_
 def test_stop_profile_is_exact_kinematics():
     """Speed is the integral of acceleration (piecewise-constant jerk, closed form)."""
     t = np.linspace(0, 8, 8001)
-    s, v, a, _ = comfortable_stop(12.0, 0.5, LIMITS, t)
+    s, v, a, _, _ = comfortable_stop(12.0, 0.5, LIMITS, t)
     np.testing.assert_allclose(np.diff(v), (a[1:] + a[:-1]) / 2 * np.diff(t), atol=1e-6)
     np.testing.assert_allclose(np.diff(s), (v[1:] + v[:-1]) / 2 * np.diff(t), atol=1e-6)
 
@@ -74,14 +74,25 @@ def test_slow_ego_stops_with_a_lower_peak():
 
 def test_stop_before_a_line_raises_the_deceleration_only_as_needed():
     free = stop_distance(15.0, 0.0, LIMITS.stop_decel_mps2, LIMITS)
-    s, v, a, decel = comfortable_stop(15.0, 0.0, LIMITS, TIMES, stop_within_m=free - 8.0)
+    stop = comfortable_stop(15.0, 0.0, LIMITS, TIMES, stop_within_m=free - 8.0)
+    s, v, a, decel, jerk = stop
     assert LIMITS.stop_decel_mps2 < decel <= LIMITS.emergency_decel_mps2
+    assert jerk == -LIMITS.jerk_min_mps3
+    assert stop.describe(LIMITS) == f"emergency stop at {decel:.1f} m/s^2"
     assert s[-1] <= free - 8.0 + 1e-3
     assert within_limits(v, a)
+    assert comfortable_stop(15.0, 0.0, LIMITS, TIMES).describe(LIMITS) == (
+        f"comfortable stop at {LIMITS.stop_decel_mps2:.1f} m/s^2"
+    )
     # A line too close for the emergency deceleration: the hardest allowed stop, braking at
     # the emergency jerk (at the comfort jerk it would stop metres further on).
-    s, v, a, decel = comfortable_stop(15.0, 0.0, LIMITS, TIMES, stop_within_m=5.0)
+    stop = comfortable_stop(15.0, 0.0, LIMITS, TIMES, stop_within_m=5.0)
+    s, v, a, decel, jerk = stop
     assert decel == LIMITS.emergency_decel_mps2 and s[-1] > 5.0
+    assert jerk == LIMITS.emergency_jerk_mps3
+    assert stop.describe(LIMITS) == (
+        f"emergency stop at {decel:.1f} m/s^2, jerk {LIMITS.emergency_jerk_mps3:.0f} m/s^3"
+    )
     assert within_limits(v, a, LIMITS.at_emergency_jerk()) and not within_limits(v, a)
     at_comfort_jerk = stop_distance(15.0, 0.0, LIMITS.emergency_decel_mps2, LIMITS)
     assert s[-1] < at_comfort_jerk - 3.0

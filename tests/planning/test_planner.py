@@ -185,12 +185,13 @@ def test_queued_car_straddling_the_lane_is_followed_not_passed():
     assert np.abs(result.path.l_m).max() < 0.05 and result.ok
 
 
-def test_obstacle_across_the_road_too_close_gives_a_comfortable_stop():
+def test_obstacle_across_the_road_too_close_gives_an_emergency_stop():
     wall = moving("wall", EGO_X + 14.0, 1.8, 0.0, kind=ActorKind.STATIC, size=(1.0, 9.0))
     _, _, result = run([wall])
     assert result.status is PlanStatus.FALLBACK_STOP
     assert result.decisions["wall"] is Decision.STOP
-    assert "comfortable stop" in (result.fallback_reason or "")
+    reason = result.fallback_reason or ""
+    assert f"emergency stop at {LIM.emergency_decel_mps2:.1f} m/s^2, jerk" in reason
     tr = result.trajectory
     # Too close even for the emergency deceleration at the comfort jerk: it brakes at once.
     assert_sane(result, tol=1e-6, jerk_mps3=LIM.emergency_jerk_mps3)
