@@ -3,8 +3,10 @@
 ``lonplan simulate --network spider --episodes 50 --predictor lon --seed 0 --out DIR``
 runs (or resumes) a run folder; ``lonplan simulate --compare DIR1 DIR2 ...`` prints the
 paired table of the runs' common episodes (``--figure PNG``: and its figure,
-:mod:`lonplan.sim.compare_plot`). Registered into the main parser by
-:func:`register` (heavy imports happen when the command runs).
+:mod:`lonplan.sim.compare_plot`); with ``--pool`` the folders may be of several traffics
+(networks, seeds), one run of each predictor per traffic, and each predictor's episodes are
+pooled over them, every episode still paired with its own traffic's. Registered into the
+main parser by :func:`register` (heavy imports happen when the command runs).
 """
 
 from __future__ import annotations
@@ -65,33 +67,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from lonplan.errors import ConfigError
-    from lonplan.sim.episode import SETTINGS_BEFORE, SimConfig
     from lonplan.sim.metrics import compare, compare_table
-    from lonplan.sim.runner import RUN_FILE, load_episodes
 
-    traffic_keys = set(SimConfig().traffic_key())
-    runs: dict[str, list[dict[str, Any]]] = {}
-    first: tuple[Path, dict[str, Any]] | None = None
-    for folder in args.compare:
-        path = Path(folder)
-        run_file = path / RUN_FILE
-        if not run_file.is_file():
-            raise ConfigError(f"{path}: not a closed-loop run folder (no {RUN_FILE})")
-        settings = {**SETTINGS_BEFORE, **json.loads(run_file.read_text())["settings"]}
-        traffic = {k: settings.get(k) for k in traffic_keys}
-        if first is None:
-            first = (path, traffic)
-        elif traffic != first[1]:
-            differ = sorted(k for k in traffic_keys if traffic[k] != first[1][k])
-            raise ConfigError(
-                f"{path} and {first[0]} were run with other traffic settings ({differ}): "
-                "their episodes are not paired"
-            )
-        name = str(settings.get("predictor", path.name))
-        if name in runs:
-            name = f"{name}:{path.name}"
-        runs[name] = load_episodes(path)
+    runs = _pooled_runs(args.compare) if args.pool else _paired_runs(args.compare)
     result = compare(runs, baseline=args.baseline, num_resamples=args.bootstrap)
     print(json.dumps(result, indent=1) if args.json else compare_table(result))
     if args.figure is not None:
@@ -100,6 +78,84 @@ def _compare(args: argparse.Namespace) -> int:
         # On stderr: with --json, stdout holds the JSON alone.
         print(f"figure: {save_comparison_figure(result, args.figure)}", file=sys.stderr)
     return 0
+
+
+def _read_run(folder: str) -> tuple[Path, str, dict[str, Any]]:
+    """(folder, predictor name, traffic settings) of a run folder."""
+    from lonplan.errors import ConfigError
+    from lonplan.sim.episode import SETTINGS_BEFORE, SimConfig
+    from lonplan.sim.runner import RUN_FILE
+
+    path = Path(folder)
+    run_file = path / RUN_FILE
+    if not run_file.is_file():
+        raise ConfigError(f"{path}: not a closed-loop run folder (no {RUN_FILE})")
+    settings = {**SETTINGS_BEFORE, **json.loads(run_file.read_text())["settings"]}
+    traffic = {k: settings.get(k) for k in SimConfig().traffic_key()}
+    return path, str(settings.get("predictor", path.name)), traffic
+
+
+def _paired_runs(folders: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """Predictor -> episodes of runs of one traffic (a second run of a name: ``name:folder``)."""
+    from lonplan.errors import ConfigError
+    from lonplan.sim.runner import load_episodes
+
+    runs: dict[str, list[dict[str, Any]]] = {}
+    first: tuple[Path, dict[str, Any]] | None = None
+    for folder in folders:
+        path, name, traffic = _read_run(folder)
+        if first is None:
+            first = (path, traffic)
+        elif traffic != first[1]:
+            differ = sorted(k for k in traffic if traffic[k] != first[1][k])
+            raise ConfigError(
+                f"{path} and {first[0]} were run with other traffic settings ({differ}): "
+                "their episodes are not paired (--pool pools runs of several traffics)"
+            )
+        if name in runs:
+            name = f"{name}:{path.name}"
+        runs[name] = load_episodes(path)
+    return runs
+
+
+def _pooled_runs(folders: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """Predictor -> its episodes over several traffics (networks), each paired within its own.
+
+    The folders fall into traffics by their settings; each traffic needs one run of every
+    predictor, the same predictors in all, and no episode id may occur in two traffics.
+    """
+    from lonplan.errors import ConfigError
+    from lonplan.sim.runner import load_episodes
+
+    traffics: list[tuple[dict[str, Any], dict[str, Path]]] = []
+    for folder in folders:
+        path, name, traffic = _read_run(folder)
+        group = next((g for t, g in traffics if t == traffic), None)
+        if group is None:
+            group = {}
+            traffics.append((traffic, group))
+        if name in group:
+            raise ConfigError(f"--pool: {path} and {group[name]} are both {name}'s, of one traffic")
+        group[name] = path
+    names = list(traffics[0][1])
+    for traffic, group in traffics:
+        if set(group) != set(names):
+            where = ", ".join(f"{k}={traffic[k]}" for k in ("network", "seed"))
+            raise ConfigError(
+                f"--pool: the runs of traffic {where} are of {sorted(group)}, not {sorted(names)}"
+            )
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
+    seen: set[str] = set()
+    for _, group in traffics:
+        ids: set[str] = set()
+        for name in names:
+            episodes = load_episodes(group[name])
+            runs[name].extend(episodes)
+            ids |= {e["episode_id"] for e in episodes}
+        if ids & seen:
+            raise ConfigError(f"--pool: episodes {sorted(ids & seen)[:3]} occur in two traffics")
+        seen |= ids
+    return runs
 
 
 def _aggregate_table(predictor: str, agg: dict[str, Any]) -> str:
@@ -184,6 +240,11 @@ def register(sub: Any) -> None:
     sim.add_argument("--compare", nargs="+", default=None, metavar="DIR", help="runs to compare")
     sim.add_argument("--baseline", default=None, help="--compare: difference baseline")
     sim.add_argument("--bootstrap", type=int, default=2000, help="--compare: resamples")
+    sim.add_argument(
+        "--pool",
+        action="store_true",
+        help="--compare: pool each predictor's runs of several traffics (networks)",
+    )
     sim.add_argument("--json", action="store_true", help="print JSON instead of tables")
     sim.add_argument(
         "--figure", default=None, metavar="PNG", help="--compare: also draw the comparison"

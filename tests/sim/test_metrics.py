@@ -152,6 +152,41 @@ def test_cli_compare(tmp_path, capsys):
     assert main(["simulate", "--compare", str(tmp_path / "lon"), str(tmp_path / "cv")]) == 0
 
 
+def test_cli_compare_pools_the_runs_of_several_networks(tmp_path, capsys):
+    import json
+
+    def run(folder, name, network, episodes):
+        (folder / "episodes").mkdir(parents=True)
+        settings = {"predictor": name, "network": network, "regulate_junctions": True}
+        (folder / "run.json").write_text(json.dumps({"settings": settings}))
+        for e in episodes:
+            (folder / "episodes" / f"{e['episode_id']}.json").write_text(json.dumps(e))
+
+    def episodes(network, n, progress):
+        out = [_episode(i, 0, 0.2, progress) for i in range(n)]
+        for e in out:
+            e["episode_id"] = f"{network}-{e['episode_id']}"
+        return out
+
+    run(tmp_path / "grid_lon", "lon", "grid", episodes("grid", 3, 100.0))
+    run(tmp_path / "grid_cv", "cv", "grid", episodes("grid", 3, 110.0))
+    run(tmp_path / "spider_lon", "lon", "spider", episodes("spider", 2, 100.0))
+    run(tmp_path / "spider_cv", "cv", "spider", episodes("spider", 2, 90.0))
+    dirs = [str(tmp_path / d) for d in ("grid_lon", "grid_cv", "spider_cv", "spider_lon")]
+    assert main(["simulate", "--compare", *dirs]) == 2  # two traffics: not paired
+    assert "--pool" in capsys.readouterr().err
+    assert main(["simulate", "--compare", *dirs, "--pool", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert len(result["episodes"]) == 5 and result["baseline"] == "lon"
+    progress = result["metrics"]["progress (m)"]["differences"]["cv"]["value"]
+    assert progress == pytest.approx((3 * 10.0 - 2 * 10.0) / 5)
+    # a traffic without one of the predictors, or with one of them twice, is refused
+    assert main(["simulate", "--compare", *dirs[:3], "--pool"]) == 2
+    assert "not ['cv', 'lon']" in capsys.readouterr().err
+    assert main(["simulate", "--compare", *dirs, dirs[0], "--pool"]) == 2
+    assert "both lon's" in capsys.readouterr().err
+
+
 def test_cli_passes_unregulated_junctions_on(monkeypatch, tmp_path):
     from lonplan.sim import runner
 
