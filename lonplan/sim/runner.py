@@ -18,11 +18,15 @@ Layout of a run folder ``out`` (one per predictor; compare folders with
   ``strip_episode``), drawn by whoever runs it.
 
 Shards: ``shard = (i, n)`` runs the episodes whose index is ``i`` modulo ``n`` (``0 <= i <
-n``), so that ``n`` machines or processes can share a run folder. ``workers > 1`` runs
-episodes in a spawn-safe process pool (each worker runs its own SUMO: libsumo holds one
-simulation per process); scripts calling this with ``workers > 1`` should guard their entry
-point with ``if __name__ == "__main__":``. Episodes run on one torch thread, in the workers
-and in the calling process alike, so that the results do not depend on ``workers``.
+n``), so that ``n`` machines or processes can share a run folder. A call with more than
+one episode to run runs each in a fresh process of a spawn-safe pool of ``workers``
+processes (libsumo holds one simulation per process, and carries state from one simulation
+to the next: grid episode 27's SDV was handed over at once after a dozen other episodes in
+the same process, 2.3 s later in a fresh one); a lone episode runs in the calling process.
+Scripts calling this with more than one episode should guard their entry point with
+``if __name__ == "__main__":``. Episodes run on one torch thread, in the workers and in the
+calling process alike, so that the results depend neither on ``workers`` nor on which
+episodes ran before.
 """
 
 from __future__ import annotations
@@ -177,13 +181,17 @@ def _jobs(
 ) -> Iterator[tuple[str, str, float]]:
     cache = None if inputs_cache is None else str(Path(inputs_cache).resolve())
     jobs = [(config, k, str(out), k == strip_episode, cache) for k in todo]
-    if workers == 1 or len(jobs) <= 1:
+    if len(jobs) <= 1:
         with _one_torch_thread():
             for job in jobs:
                 yield _episode_job(job)
         return
+    # Each episode in a fresh process: libsumo carries state from one simulation to the next
+    # in a process, and an episode's warm-up could come out otherwise after other episodes.
     context = multiprocessing.get_context("spawn")
-    with context.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+    with context.Pool(
+        min(workers, len(jobs)), initializer=_init_worker, maxtasksperchild=1
+    ) as pool:
         yield from pool.imap_unordered(_episode_job, jobs)
 
 

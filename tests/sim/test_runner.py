@@ -120,8 +120,38 @@ def test_episodes_run_on_one_torch_thread_and_the_callers_count_is_restored(monk
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        list(runner._jobs(short_config(), Path("unused"), [0, 1], 1, None, None))
-        assert seen == [1, 1]
+        list(runner._jobs(short_config(), Path("unused"), [0], 1, None, None))
+        assert seen == [1]  # a lone episode, in this process
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_each_episode_of_a_run_gets_a_fresh_process(monkeypatch):
+    # libsumo carries state between the simulations of one process (grid episode 27 started
+    # otherwise after a dozen episodes): every episode of a run has a process of its own,
+    # with one worker too.
+    made = []
+
+    class Pool:
+        def __init__(self, processes, initializer=None, maxtasksperchild=None):
+            made.append((processes, initializer, maxtasksperchild))
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def imap_unordered(self, func, jobs):
+            return [(job[1], "", 0.0) for job in jobs]
+
+    class Spawn:
+        pass
+
+    Spawn.Pool = Pool
+    monkeypatch.setattr(runner.multiprocessing, "get_context", lambda method: Spawn)
+    for workers in (1, 2):
+        ran = list(runner._jobs(short_config(), Path("unused"), [0, 1, 2], workers, None, None))
+        assert [r[0] for r in ran] == [0, 1, 2]
+    assert made == [(1, runner._init_worker, 1), (2, runner._init_worker, 1)]
