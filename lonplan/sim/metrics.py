@@ -480,7 +480,8 @@ def compare(
     (:meth:`~lonplan.sim.world.SumoWorld.set_sdv`) did not always repeat a warm-up: of the
     160 episodes of the README's spider and grid comparisons, one was handed over with
     another SDV in some runs, one 2.3 s later in others; runs made since still did so
-    once (grid episode 27 in the oracle's run at 875c9ba).
+    once (grid episode 27 in the oracle's run at 875c9ba, in LON's at 8de467a), and since
+    45558a2 every episode of a run has a fresh process (:mod:`lonplan.sim.runner`).
 
     Returns:
         ``{"baseline", "episodes" (the paired ids), "unpaired": {id: {pred: its start}},

@@ -301,7 +301,8 @@ class SumoWorld:
         another car in front of the SDV 0.1 s later in two of six repeats); with a copied
         type it did in six of six repeats, though not in every run since (the oracle's
         grid run at 875c9ba handed episode 27 over 2.3 s later than the others: some other
-        state survives a worker's episodes).
+        state survives a process's episodes, which is why the runner gives every episode a
+        fresh process, :mod:`lonplan.sim.runner`).
         """
         calm = f"{base}@calm"
         types = self.api.vehicletype
