@@ -11,8 +11,9 @@ correction within the curvature limits needs tens of metres.
 
 Static actors (slower than ``PathQPConfig.static_speed_mps``; non-vehicles that the last
 plan took as static, slower than ``static_release_mps``), nearest first. Each box is
-projected into the Frenet frame (its corners' s and l); it constrains the knots within
-half the ego's length plus the margin of its s-range. The rule:
+projected into the Frenet frame (its corners' s and l; a box whose corners fall on two
+passes of a route that comes back near itself, on the knots' stretch alone); it constrains
+the knots within half the ego's length plus the margin of its s-range. The rule:
 
 - it does not reach into the ego's band (the bounds already keep the ego clear): IGNORE;
 - a vehicle (car, bus, motorcycle) straddling the reference line (its l-range holds 0) is
@@ -50,6 +51,9 @@ VEHICLE_KINDS = frozenset({ActorKind.VEHICLE, ActorKind.BUS, ActorKind.MOTORCYCL
 EXTRA_CLEARANCE_M = 0.5
 RAMP_M = 10.0
 RECOVER_S = 3.0
+SPLIT_TOLERANCE_M = 1.0
+"""How much more than its diagonal a box's corners may span in s before it counts as split
+between two passes of the route."""
 
 
 @dataclass(frozen=True)
@@ -144,6 +148,19 @@ def lateral_bounds(
         )
         s_all, l_all = ref.project(corners.reshape(-1, 2))
         s_all, l_all = s_all.reshape(-1, 4), l_all.reshape(-1, 4)
+        # Where the route passes a place twice (around a block and across its own way), a
+        # box near both passes can have corners nearest each: its s-range then spans the
+        # loop and its l-range may hold 0, a false STOP (spider episode 41: a fence behind
+        # the ego). Such a box is projected again on the knots' stretch of the route alone.
+        diagonal = np.hypot([a.length_m for a in actors], [a.width_m for a in actors])
+        split = np.ptp(s_all, axis=1) > diagonal + SPLIT_TOLERANCE_M
+        if split.any():
+            s_split, l_split = ref.project_within(
+                corners[split].reshape(-1, 2),
+                float(knots_s_m[0]) - ego_length_m,
+                float(knots_s_m[-1]) + ego_length_m,
+            )
+            s_all[split], l_all[split] = s_split.reshape(-1, 4), l_split.reshape(-1, 4)
         for actor, s, lat in zip(actors, s_all, l_all, strict=True):
             boxes.append(
                 (float(s.min()), float(s.max()), float(lat.min()), float(lat.max()), actor)

@@ -193,6 +193,23 @@ class ReferenceLine:
         lateral = -d[:, 0] * sn + d[:, 1] * c
         return self.s_m[idx] + along, lateral
 
+    def project_within(
+        self, points_m: FloatArray, s_lo_m: float, s_hi_m: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Frenet coordinates (s (N,), l (N,)) of world points (N,2) on a stretch of stations.
+
+        Only the stations with s in ``[s_lo_m, s_hi_m]`` count (the plain :meth:`project`
+        where none lies there). For boxes whose corners the plain projection puts on two
+        passes of a route that comes back near itself: on the stretch the ego plans over,
+        they stay together.
+        """
+        pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
+        window = np.flatnonzero((self.s_m >= s_lo_m) & (self.s_m <= s_hi_m))
+        if len(window) == 0:
+            return self.project(pts)
+        d2 = ((pts[:, None, :] - self.xy_m[window][None, :, :]) ** 2).sum(axis=-1)  # (N, M)
+        return self._frenet_at(pts, window[np.argmin(d2, axis=1)])
+
     def project_near(
         self, point_m: FloatArray, s_hint_m: float, heading_rad: float | None = None
     ) -> tuple[float, float]:

@@ -22,9 +22,10 @@ from lonplan.planning import (
     Signal,
     plan,
 )
-from lonplan.planning.obstacles import StaticActor, first_contact
+from lonplan.planning.obstacles import StaticActor, first_contact, lateral_bounds
 from lonplan.planning.planner import _recalled, _remembered
 from lonplan.planning.qp import QPResult, QPStatus
+from lonplan.planning.reference_line import ReferenceLine
 from lonplan.scene import ActorKind, Scene, Track
 from tests.planning.scenes import (
     STEPS,
@@ -35,7 +36,7 @@ from tests.planning.scenes import (
     single_lane,
     timed,
 )
-from tests.synthetic import fork_map, lane_from_centerline, straight
+from tests.synthetic import arc, fork_map, lane_from_centerline, straight
 
 EGO_X, EGO_V = 20.0, 10.0
 LIM = PLAN_DEFAULT.limits
@@ -813,6 +814,45 @@ def test_first_contact_is_the_first_pose_whose_box_overlaps():
     assert first_contact(xy, heading, x, 4.5, 1.9, [car], 0.6) == (16.0, "car")
     # an actor that the first pose overlaps already is not a contact the plan can avoid
     assert first_contact(xy, heading, x, 4.5, 1.9, [behind], 0.1) is None
+
+
+def test_a_car_near_where_a_looping_route_crosses_itself_is_projected_on_one_pass():
+    # Out east along y = 0, left around a block, then south along x = 20 across the way out.
+    # A car stands north of the way out and west of the way back: its near corners are
+    # nearest the way out (2.0 m to its left), its far ones the way back (to its right).
+    # Projected corner by corner, its box spans the loop and holds l = 0: a false stop.
+    loop = np.vstack(
+        [
+            arc((40.0, 10.0), 10.0, -np.pi / 2, 0.0, n=10),
+            arc((40.0, 30.0), 10.0, 0.0, np.pi / 2, n=10),
+            arc((30.0, 30.0), 10.0, np.pi / 2, np.pi, n=10),
+            np.stack([np.full(13, 20.0), np.linspace(25.0, -35.0, 13)], axis=1),
+        ]
+    )
+    lane_map = LaneMap(
+        [
+            lane_from_centerline("A", straight(0.0, 40.0, 0.0, n=9), successors=("B",)),
+            lane_from_centerline("B", loop[1:]),
+        ],
+        map_id="crossing",
+    )
+    ref = ReferenceLine.from_lanes(lane_map, ["A", "B"])
+    car = StaticActor("car", ActorKind.VEHICLE, np.array([16.5, 4.4]), np.pi / 2, 4.8, 1.9)
+    corners = box_corners(car.xy_m[None], np.array([car.heading_rad]), 4.8, 1.9)[0]
+    s_plain, l_plain = ref.project(corners)
+    assert np.ptp(s_plain) > 60.0 and l_plain.min() < 0.0 < l_plain.max()
+    knots = ref.route_start_s_m + np.arange(40, dtype=np.float64) * 2.0
+    s_out, l_out = ref.project_within(corners, float(knots[0]), float(knots[-1]))
+    np.testing.assert_allclose(np.sort(s_out), [15.55, 15.55, 17.45, 17.45], atol=0.05)
+    np.testing.assert_allclose(np.sort(l_out), [2.0, 2.0, 6.8, 6.8], atol=0.05)
+    bounds = lateral_bounds(ref, knots, 0.0, 4.5, 1.9, [car], PLAN_DEFAULT.path, 8.0)
+    # On the way out it is 2.0 m left of the reference: no stop, no fence.
+    assert bounds.decisions["car"] is not Decision.STOP and not bounds.fences_s_ref_m
+    # The same car across the way out is a stop, its fence at its rear.
+    across = dataclasses.replace(car, xy_m=np.array([16.5, 0.0]), heading_rad=0.0)
+    stop = lateral_bounds(ref, knots, 0.0, 4.5, 1.9, [across], PLAN_DEFAULT.path, 8.0)
+    assert stop.decisions["car"] is Decision.STOP
+    assert stop.fences_s_ref_m["car"] == pytest.approx(14.1, abs=0.3)
 
 
 def _platoon_on_the_target_lane(road_m: float, shift_m: float = 0.0):
