@@ -155,10 +155,9 @@ def lateral_bounds(
         diagonal = np.hypot([a.length_m for a in actors], [a.width_m for a in actors])
         split = np.ptp(s_all, axis=1) > diagonal + SPLIT_TOLERANCE_M
         if split.any():
-            s_split, l_split = ref.project_within(
+            s_split, l_split = ref.project(
                 corners[split].reshape(-1, 2),
-                float(knots_s_m[0]) - ego_length_m,
-                float(knots_s_m[-1]) + ego_length_m,
+                (float(knots_s_m[0]) - ego_length_m, float(knots_s_m[-1]) + ego_length_m),
             )
             s_all[split], l_all[split] = s_split.reshape(-1, 4), l_split.reshape(-1, 4)
         for actor, s, lat in zip(actors, s_all, l_all, strict=True):

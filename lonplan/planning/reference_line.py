@@ -172,13 +172,23 @@ class ReferenceLine:
         """Arc length from the first station to the last."""
         return float(self.s_m[-1] - self.s_m[0])
 
-    def project(self, points_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def project(
+        self, points_m: FloatArray, s_window_m: tuple[float, float] | None = None
+    ) -> tuple[FloatArray, FloatArray]:
         """Frenet coordinates (s (N,), l (N,)) of world points (N,2).
 
         The nearest station gives the segment; s and l are refined along its tangent.
-        Points beyond the ends get s outside the stations' range.
+        Points beyond the ends get s outside the stations' range. ``s_window_m = (lo, hi)``:
+        only the stations with s in it count (all where none does), so that the corners of
+        a box near two passes of a route that comes back near itself stay on one of them.
         """
         pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
+        if s_window_m is not None:
+            lo, hi = s_window_m
+            window = np.flatnonzero((self.s_m >= lo) & (self.s_m <= hi))
+            if len(window):
+                d2 = ((pts[:, None, :] - self.xy_m[window][None, :, :]) ** 2).sum(axis=-1)
+                return self._frenet_at(pts, window[np.argmin(d2, axis=1)])  # (N, M) above
         _, idx = self._tree.query(pts)
         return self._frenet_at(pts, np.asarray(idx, dtype=np.int64))
 
@@ -192,23 +202,6 @@ class ReferenceLine:
         along = d[:, 0] * c + d[:, 1] * sn
         lateral = -d[:, 0] * sn + d[:, 1] * c
         return self.s_m[idx] + along, lateral
-
-    def project_within(
-        self, points_m: FloatArray, s_lo_m: float, s_hi_m: float
-    ) -> tuple[FloatArray, FloatArray]:
-        """Frenet coordinates (s (N,), l (N,)) of world points (N,2) on a stretch of stations.
-
-        Only the stations with s in ``[s_lo_m, s_hi_m]`` count (the plain :meth:`project`
-        where none lies there). For boxes whose corners the plain projection puts on two
-        passes of a route that comes back near itself: on the stretch the ego plans over,
-        they stay together.
-        """
-        pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
-        window = np.flatnonzero((self.s_m >= s_lo_m) & (self.s_m <= s_hi_m))
-        if len(window) == 0:
-            return self.project(pts)
-        d2 = ((pts[:, None, :] - self.xy_m[window][None, :, :]) ** 2).sum(axis=-1)  # (N, M)
-        return self._frenet_at(pts, window[np.argmin(d2, axis=1)])
 
     def project_near(
         self, point_m: FloatArray, s_hint_m: float, heading_rad: float | None = None

@@ -842,7 +842,7 @@ def test_a_car_near_where_a_looping_route_crosses_itself_is_projected_on_one_pas
     s_plain, l_plain = ref.project(corners)
     assert np.ptp(s_plain) > 60.0 and l_plain.min() < 0.0 < l_plain.max()
     knots = ref.route_start_s_m + np.arange(40, dtype=np.float64) * 2.0
-    s_out, l_out = ref.project_within(corners, float(knots[0]), float(knots[-1]))
+    s_out, l_out = ref.project(corners, (float(knots[0]), float(knots[-1])))
     np.testing.assert_allclose(np.sort(s_out), [15.55, 15.55, 17.45, 17.45], atol=0.05)
     np.testing.assert_allclose(np.sort(l_out), [2.0, 2.0, 6.8, 6.8], atol=0.05)
     bounds = lateral_bounds(ref, knots, 0.0, 4.5, 1.9, [car], PLAN_DEFAULT.path, 8.0)
