@@ -2,7 +2,8 @@
 
 ``lonplan simulate --network spider --episodes 50 --predictor lon --seed 0 --out DIR``
 runs (or resumes) a run folder; ``lonplan simulate --compare DIR1 DIR2 ...`` prints the
-paired table of the runs' common episodes (``--figure PNG``: and its figure,
+paired table of the runs' common episodes (``--markdown``: as a markdown table with the
+event counts and the QP's time percentiles; ``--figure PNG``: and its figure,
 :mod:`lonplan.sim.compare_plot`); with ``--pool`` the folders may be of several traffics
 (networks, seeds), one run of each predictor per traffic, and each predictor's episodes are
 pooled over them, every episode still paired with its own traffic's. Registered into the
@@ -67,11 +68,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from lonplan.sim.metrics import compare, compare_table
+    from lonplan.errors import ConfigError
+    from lonplan.sim.metrics import compare, compare_markdown, compare_table
 
+    if args.json and args.markdown:
+        raise ConfigError("--compare prints JSON (--json) or a markdown table (--markdown)")
     runs = _pooled_runs(args.compare) if args.pool else _paired_runs(args.compare)
     result = compare(runs, baseline=args.baseline, num_resamples=args.bootstrap)
-    print(json.dumps(result, indent=1) if args.json else compare_table(result))
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(compare_markdown(result) if args.markdown else compare_table(result))
     if args.figure is not None:
         from lonplan.sim.compare_plot import save_comparison_figure
 
@@ -246,6 +253,11 @@ def register(sub: Any) -> None:
         help="--compare: pool each predictor's runs of several traffics (networks)",
     )
     sim.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    sim.add_argument(
+        "--markdown",
+        action="store_true",
+        help="--compare: print a markdown table, with event counts and QP time percentiles",
+    )
     sim.add_argument(
         "--figure", default=None, metavar="PNG", help="--compare: also draw the comparison"
     )

@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 
 from lonplan.errors import DataFormatError
 from lonplan.io.atomic import write_png_atomic
+from lonplan.sim.metrics import predictor_label
 
 PROGRESS = "progress (m)"
 NEAR_MISSES = {
@@ -50,17 +51,11 @@ COLORS = {
     "oracle": "tab:red",
     "sumo": "tab:brown",
 }
-LABELS = {"lon": "LON", "mtp": "MTP", "ukf": "UKF", "cv": "CV", "oracle": "oracle", "sumo": "SUMO"}
 
 
 def _kind(name: str) -> str:
     """The predictor of a compared run's name (``lon`` or ``lon:<folder>``)."""
     return name.split(":", 1)[0]
-
-
-def _label(name: str) -> str:
-    kind, _, rest = name.partition(":")
-    return LABELS.get(kind, kind) + (f" ({rest})" if rest else "")
 
 
 def _half_widths(interval: Mapping[str, float]) -> tuple[float, float]:
@@ -97,11 +92,11 @@ def plot_comparison(result: Mapping[str, Any]) -> Figure:
     for ax, column in zip(axes, DIFFERENCES, strict=True):
         _differences(ax, metrics[column], others, column)
     # The y axis is shared: its ticks are set once, labelled on the first panel.
-    axes[0].set_yticks(range(len(others)), [_label(n) for n in others])
+    axes[0].set_yticks(range(len(others)), [predictor_label(n) for n in others])
     axes[0].set_ylim(max(len(others), 1) - 0.5, -0.5)  # a lone baseline: an empty row
     fig.suptitle(
         f"closed loop: {len(result['episodes'])} paired episodes, 95 % bootstrap intervals; "
-        f"bottom: difference to {_label(base)}"
+        f"bottom: difference to {predictor_label(base)}"
     )
     return fig
 
@@ -123,7 +118,7 @@ def _trade_off(
             markersize=8 if name == base else 6,
             capsize=3,
             color=COLORS.get(_kind(name), "black"),
-            label=_label(name) + (" (baseline)" if name == base else ""),
+            label=predictor_label(name) + (" (baseline)" if name == base else ""),
         )
     ax.set_xlabel("mean progress per episode (m), higher is better")
     ax.set_ylabel(f"{column}, lower is better")

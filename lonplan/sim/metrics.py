@@ -485,11 +485,12 @@ def compare(
 
     Returns:
         ``{"baseline", "episodes" (the paired ids), "unpaired": {id: {pred: its start}},
+        "totals": {pred: its :func:`aggregate` over the paired episodes},
         "metrics": {column: {"values": {pred: interval}, "differences": {pred: interval},
         "better"}}}``.
     """
     if not runs:
-        return {"baseline": baseline, "episodes": [], "unpaired": {}, "metrics": {}}
+        return {"baseline": baseline, "episodes": [], "unpaired": {}, "totals": {}, "metrics": {}}
     names = list(runs)
     base = baseline if baseline is not None else names[0]
     if base not in runs:
@@ -508,6 +509,8 @@ def compare(
         "unpaired": unpaired,
         "metrics": {},
     }
+    # Event counts, cycles and solve-time percentiles of the paired episodes, for the tables.
+    out["totals"] = {n: aggregate([by_id[n][i] for i in common]) for n in names}
     for metric in COMPARE_METRICS:
         num = {
             n: np.array([episode_value(by_id[n][i], metric.numerator) for i in common])
@@ -595,6 +598,98 @@ def compare_table(result: Mapping[str, Any]) -> str:
         ways = "; ".join(f"{name}: {start}" for name, start in starts.items())
         lines.append(f"left out, not started alike in every run: {episode_id} ({ways})")
     return "\n".join(lines)
+
+
+LABELS = {"lon": "LON", "mtp": "MTP", "ukf": "UKF", "cv": "CV", "oracle": "oracle", "sumo": "SUMO"}
+"""Display names of the predictors in tables and figures."""
+
+
+def predictor_label(name: str) -> str:
+    """Display name of a compared run (``lon``, or ``lon:<folder>`` for a second run)."""
+    kind, _, rest = name.partition(":")
+    return LABELS.get(kind, kind) + (f" ({rest})" if rest else "")
+
+
+MARKDOWN_COLUMNS: tuple[tuple[str, str, str | None], ...] = (
+    ("at-fault coll. / ep", "at-fault coll./ep", "at_fault_collisions"),
+    ("near misses / km", "near misses/km", "near_misses"),
+    ("near misses / km, actors on their lanes", "near misses/km, lanes", "near_misses_lanes"),
+    ("near misses / km, both models", "near misses/km, both models", "near_misses_both"),
+    ("min TTC", "min TTC (s)", None),
+    ("progress", "progress (m)", None),
+    ("comfort steps (pooled)", "comfort steps", None),
+    ("off-road steps", "off-road steps", None),
+    ("red lights / km", "red lights/km", "red_lights"),
+    ("fallback", "fallback rate", None),
+)
+"""The markdown table's metric columns: (header, :data:`COMPARE_METRICS` name, event count
+key of ``compare(...)["totals"]`` shown in parentheses, or None)."""
+
+
+def compare_markdown(result: Mapping[str, Any]) -> str:
+    """The comparison as a markdown table, the form of the README's closed-loop tables.
+
+    Rows predictors; the baseline's cells ``value [95 % interval]``, the others'
+    ``value (d difference [interval])``, each followed by its event count where it is a
+    count; then the QP's CPU and wall time p50 / p99 pooled over the cycles, and the
+    cycles with the share that returned a trajectory.
+    """
+    metrics, totals = result["metrics"], result.get("totals", {})
+    if not metrics:
+        return "no runs to compare"
+    names = list(next(iter(metrics.values()))["values"])
+    headers = ["predictor", *(h for h, _, _ in MARKDOWN_COLUMNS)]
+    headers += ["QP CPU p50 / p99", "QP wall p50 / p99", "cycles (with a trajectory)"]
+    lines = [
+        f"{len(result['episodes'])} paired episodes, baseline "
+        f"{predictor_label(result['baseline'])}: value [95 % bootstrap interval], "
+        "d the paired difference to the baseline, event counts in parentheses",
+        "",
+        "| " + " | ".join(headers) + " |",
+        "|" + "---|" * len(headers),
+    ]
+    for name in names:
+        total = totals.get(name, {})
+        cells = [predictor_label(name)]
+        for _, column, count in MARKDOWN_COLUMNS:
+            value = metrics[column]["values"][name]
+            diff = metrics[column]["differences"].get(name)
+            cell = _markdown_cell(column, value, diff)
+            if count is not None and total.get(count) is not None:
+                cell += f" ({total[count]})"
+            cells.append(cell)
+        for key in ("solve_cpu_s", "solve_time_s"):
+            p50, p99 = total.get(f"{key}_p50"), total.get(f"{key}_p99")
+            ms = "" if p50 is None or p99 is None else f"{1e3 * p50:.1f} / {1e3 * p99:.0f} ms"
+            cells.append(ms)
+        share = total.get("trajectory_share")
+        cycles = total.get("plan_cycles")
+        cells.append("" if share is None else f"{cycles:,} ({100 * share:.2f} %)")
+        lines.append("| " + " | ".join(cells) + " |")
+    for episode_id, starts in result.get("unpaired", {}).items():
+        ways = "; ".join(f"{predictor_label(n)}: {start}" for n, start in starts.items())
+        lines.append(f"\nleft out, not started alike in every run: {episode_id} ({ways})")
+    return "\n".join(lines)
+
+
+def _markdown_cell(
+    column: str, value: Mapping[str, float], diff: Mapping[str, float] | None
+) -> str:
+    """One metric's cell: the value, with its interval (baseline) or its paired difference."""
+    v = value["value"]
+    if column == "min TTC (s)":
+        return f"{v:.2f} s"
+    if column == "comfort steps":
+        return f"{100 * v:.2f} %"
+    if column == "off-road steps":
+        return f"{v:.3f}"
+    if column == "fallback rate":
+        return f"{v:.2f}"
+    nd, unit = (1, " m") if column == "progress (m)" else (2, "")
+    if diff is None:
+        return f"{v:.{nd}f} [{value['low']:.{nd}f}, {value['high']:.{nd}f}]{unit}"
+    d, lo, hi = diff["value"], diff["low"], diff["high"]
+    return f"{v:.{nd}f} (d {d:+.{nd}f} [{lo:+.{nd}f}, {hi:+.{nd}f}]){unit}"
 
 
 def _fmt(v: Mapping[str, float] | None) -> str:

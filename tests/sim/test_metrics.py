@@ -8,6 +8,7 @@ from lonplan.sim.metrics import (
     METRICS_FORMAT_VERSION,
     aggregate,
     compare,
+    compare_markdown,
     compare_table,
     near_misses_both,
     paired_bootstrap,
@@ -86,6 +87,27 @@ def test_compare_pairs_common_episodes_and_prints_a_table():
         compare(runs, baseline="lon:old", num_resamples=10)
 
 
+def test_compare_markdown_carries_the_intervals_event_counts_and_solve_times():
+    lon = [_episode(i, 0, 0.2, 200.0) for i in range(4)]
+    cv = [_episode(i, int(i == 0), 0.2, 190.0, ttc=1.0 if i < 3 else 3.0) for i in range(4)]
+    for e in lon + cv:
+        e["solve_cpu_s"] = [0.002, 0.004]
+    cv[1]["cycles_with_trajectory"] = 99
+    result = compare({"lon": lon, "cv": cv}, baseline="lon", num_resamples=100)
+    assert result["totals"]["cv"]["near_misses_lanes"] == 3
+    lines = compare_markdown(result).splitlines()
+    assert lines[0].startswith("4 paired episodes, baseline LON")
+    header, rule, base, other = lines[2:6]
+    assert header.count("|") == rule.count("|") == base.count("|") == other.count("|")
+    assert base.startswith("| LON | 0.00 [0.00, 0.00] (0) |")
+    assert "| 200.0 [200.0, 200.0] m |" in base and "| 3.0 / 4 ms | 1.5 / 2 ms |" in base
+    cells = [c.strip() for c in other.strip("|").split("|")]
+    assert cells[0] == "CV" and cells[1].startswith("0.25 (d +0.25 [") and cells[1].endswith(" (1)")
+    assert cells[3].startswith("3.75 (d +3.75 [") and cells[3].endswith(" (3)")  # lanes, /km
+    assert cells[6] == "190.0 (d -10.0 [-10.0, -10.0]) m"
+    assert cells[-1] == "400 (99.75 %)"
+
+
 def _started(e, sdv="7", wait=0.0, x=10.0, y=5.0, v=8.0):
     return {**e, "sdv_id": sdv, "handover_wait_s": wait,
             "trace": {"x_m": [x, x + 0.8], "y_m": [y, y], "speed_mps": [v, v]}}  # fmt: skip
@@ -134,6 +156,9 @@ def test_cli_compare(tmp_path, capsys):
     printed = capsys.readouterr()
     assert json.loads(printed.out)["baseline"] == "lon"  # stdout: the JSON alone
     assert f"figure: {figure}" in printed.err and figure.stat().st_size > 0
+    assert main(["simulate", "--compare", *dirs, "--markdown"]) == 0
+    assert "| LON | 0.00 [0.00, 0.00] (0) |" in capsys.readouterr().out
+    assert main(["simulate", "--compare", *dirs, "--markdown", "--json"]) == 2
     assert main(["simulate", "--episodes", "1"]) == 2  # no --out: a user error
     (tmp_path / "cv" / "run.json").write_text(
         json.dumps({"settings": {"predictor": "cv", "seed": 5}})
