@@ -389,9 +389,13 @@ class Planner:
           more: the ego drives on along its lane and waits for the gap nearer its end, as a
           driver does, not where the lane change first became due;
         - a lane change that needs a fallback gives way to keeping the lane where that
-          plans better: the lower status rank, then fewer violations; the lane change on a
-          tie. A lane change into a car that the speed QP cannot yield to (the car comes up
-          the target lane alongside) waits, on the ego's lane, up to its end.
+          plans better: first, one that passes into an actor's hard bound is worse than
+          one that does not (``PlanResult.actor_overrun_m``), whatever their statuses;
+          then the lower status rank, then fewer violations; the lane change on a tie. A
+          lane change into a car that the speed QP cannot yield to (the car comes up the
+          target lane alongside, or drives just ahead of an ego that is faster) waits, on
+          the ego's lane, up to its end: where the ego's lane ends too soon, it stops
+          there rather than change lanes into the car.
 
         Once the lane is kept, the next cycle compares both plans again even where the lane
         change covers more than ``lane_change_wait_m``: a lane change that has started to
@@ -438,10 +442,7 @@ class Planner:
                 float(keep.trajectory.s_m[-1]) >= covers + cfg.lane_change_gain_m
             )
         else:
-            keeps = (keep.status.rank, len(keep.violations)) < (
-                change.status.rank,
-                len(change.violations),
-            )
+            keeps = _fallback_order(keep) < _fallback_order(change)
         chosen = keep if keeps else change
         if not keeps:
             self.previous, self._path_warm = after_change
@@ -628,6 +629,7 @@ class Planner:
         trajectory = _compose(path, profile, times)
         s_done = trajectory.s_m
         violations = _violations(trajectory, path, sb, caps(s_done, s_done, 0.0)[1], cfg, ego)
+        overrun = _actor_overrun_m(s_done, sb, np.minimum(fences, path_end))
         return PlanResult(
             status=stage.status,
             trajectory=trajectory,
@@ -644,6 +646,7 @@ class Planner:
             time_s=float(scene.timestamps_s[t]),
             decision_memory=memory,
             static_ids=frozenset(a.actor_id for a in statics),
+            actor_overrun_m=overrun,
         )
 
     # --- lateral --------------------------------------------------------------------------
@@ -1291,6 +1294,31 @@ def _violations(
         i = int(np.argmax((lo | hi) & reached))
         out.append(f"path leaves its hard lateral bounds {path.arc_m[i]:.1f} m ahead")
     return out
+
+
+def _actor_overrun_m(s_m: FloatArray, sb: SpeedBounds, fences_upper_m: FloatArray) -> float:
+    """How far (m) a profile's positions s (T,) pass into the actors' hard s-bounds.
+
+    An upper bound counts where it lies below ``fences_upper_m`` (T,; the stop fences and
+    the path's end): there an actor sets it. Every hard lower bound is an actor's. 0 where
+    the profile keeps clear of them (step 0, the ego's own position, excluded).
+    """
+    k = slice(1, None)
+    upper, lower = sb.hard_upper_m[k], sb.hard_lower_m[k]
+    by_actor = upper < fences_upper_m[k] - _S_TOL_M
+    over = np.where(by_actor, s_m[k] - upper, 0.0)
+    under = np.where(np.isfinite(lower), lower - s_m[k], 0.0)
+    return float(max(0.0, over.max(initial=0.0), under.max(initial=0.0)))
+
+
+def _fallback_order(result: PlanResult) -> tuple[bool, int, int]:
+    """Sort key of two plans that need fallbacks (lower is better).
+
+    A plan that passes into an actor's hard bound (a planned collision, as far as the
+    predictions go) is worse than any that does not, whatever its status; then the lower
+    status rank; then fewer violations.
+    """
+    return (result.actor_overrun_m > _S_TOL_M, result.status.rank, len(result.violations))
 
 
 def _acceptable(result: PlanResult) -> bool:

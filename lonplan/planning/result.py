@@ -223,6 +223,10 @@ class PlanResult:
         static_ids: the actors this plan took as static (hard lateral bounds and stop
             fences, not ST footprints): the non-vehicles among them the next cycle keeps
             static up to ``PathQPConfig.static_release_mps``.
+        actor_overrun_m: how far (m) the trajectory passes into the hard s-bounds of the
+            actors it yields to or overtakes (0 where it keeps clear of them; stop fences
+            and the path's end not counted): a RELAXED or fallback plan's planned
+            collision, which ``violations`` lists among the other bounds.
     """
 
     status: PlanStatus
@@ -240,6 +244,7 @@ class PlanResult:
     time_s: float
     decision_memory: tuple[RememberedDecision, ...] = field(default=(), repr=False)
     static_ids: frozenset[str] = field(default=frozenset(), repr=False)
+    actor_overrun_m: float = 0.0
 
     @property
     def ok(self) -> bool:

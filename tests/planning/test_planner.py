@@ -707,6 +707,29 @@ def test_a_lane_change_into_a_car_on_the_target_lane_waits_on_the_own_lane(behin
     assert tr.xy_m[-1, 0] + ego.length_m / 2 <= 100.0  # short of R's end
 
 
+def test_a_lane_change_into_a_slower_car_just_ahead_stops_at_the_own_lanes_end_instead():
+    # Grid episode 68 (the oracle's run): the ego, at 16 m/s on lane R, which ends 30 m on,
+    # must change to L, where a car drives at 10 m/s just ahead of it. Yielding to it needs
+    # more braking than the limits give, so changing lanes takes the relaxed speed QP,
+    # which passes 6 m into the car's hard bound; keeping R needs an emergency stop at its
+    # end. Both are fallbacks, the stop the deeper one by status, but it runs into nobody.
+    ego = moving("ego", EGO_X, 0.0, 16.0)
+    car = moving("car", EGO_X + 7.0, 3.6, 10.0)
+    sc = scene(road(50.0), ego, [car])
+    movers = [timed(car)]
+    cm = cost_map(sc, {"car": movers}, movers)
+    alone = Planner().plan(sc, route_lanes=("L",), cost_map=cm)
+    assert alone.status is PlanStatus.RELAXED
+    assert alone.actor_overrun_m > PLAN_DEFAULT.speed.min_gap_m  # into the car itself
+    result, changes = Planner().plan_lane_change(sc, None, ("L",), ("R",), cm)
+    assert not changes and result.status is PlanStatus.FALLBACK_STOP
+    assert result.actor_overrun_m == 0.0
+    assert_sane(result, jerk_mps3=LIM.emergency_jerk_mps3)
+    tr = result.trajectory
+    assert np.abs(tr.xy_m[:, 1]).max() < 0.3 and tr.v_mps[-1] == pytest.approx(0.0, abs=1e-6)
+    assert tr.xy_m[-1, 0] + ego.length_m / 2 <= 50.0 + 0.1  # at R's end, not past it
+
+
 def test_the_two_plans_of_a_lane_change_cycle_share_its_iteration_budget():
     # The car alongside again, with a budget of 300 iterations: the lane change's plan
     # spends it, and the own lane gets a third of it, not a budget of its own.
