@@ -202,6 +202,20 @@ def test_a_full_episode_with_the_planner(predictor):
     assert m["steps"] == 201
 
 
+@pytest.mark.slow
+def test_the_oracle_fed_sdv_keeps_its_lane_rather_than_change_into_a_car(inputs_cache):
+    # Grid episode 68 of the README's comparison (seed 7): the SDV's route needs the right
+    # lane, where car 114 drives just ahead of it. Before 86bc156 the lane change's relaxed
+    # plan, 15 m into 114's bound, won over the own lane's stop at its end: the SDV
+    # changed lanes into the car at 4.1 s (14.5 against 12.5 m/s, at fault).
+    from lonplan.sim.episode import run_episode
+
+    config = SimConfig(network="grid", predictor="oracle", seed=7)
+    m = episode_metrics(run_episode(config, 68, inputs_cache=inputs_cache), config)
+    assert m["collisions"] == 0 and m["cycles_with_trajectory"] == m["plan_cycles"] == 100
+    assert m["progress_m"] > 150.0  # it changes lanes behind the car, and drives on
+
+
 def test_route_progress_arrives_at_the_route_end():
     from lonplan.sim.episode import RouteProgress
     from lonplan.sim.routes import LaneChain
