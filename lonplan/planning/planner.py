@@ -523,6 +523,9 @@ class Planner:
         stop_line = min(fence_arcs, default=math.inf) - ego.length_m / 2 - cfg.speed.stop_gap_m
         fences = np.full(len(times), stop_line)
         path_end = float(path.arc_m[-1]) - 0.5
+        # What no actor sets: the hard upper bound that relaxing keeps, and that an
+        # overrun into the actors' bounds is measured against.
+        fences_upper = np.minimum(fences, path_end)
         # Speed reference and caps along the path.
         kappa_abs = np.maximum(np.abs(path.kappa), 1e-6)
         limit = ref.speed_limit_at(path.s_ref_m)
@@ -599,10 +602,9 @@ class Planner:
         if profile is None:
             # Hard actor bounds moved within reach (fences and the path's end stay), then
             # every actor bound made soft.
-            keep = np.minimum(fences, path_end)
             for relaxed, how in (
-                (sb.within_reach(reach.s_min_m, reach.s_max_m, keep), "moved within reach"),
-                (sb.relaxed(cfg.speed, keep, reach.s_min_m, reach.s_max_m), "softened"),
+                (sb.within_reach(reach.s_min_m, reach.s_max_m, fences_upper), "moved within reach"),
+                (sb.relaxed(cfg.speed, fences_upper, reach.s_min_m, reach.s_max_m), "softened"),
             ):
                 if self._qp_budget(stage) < _MIN_SOLVE_ITERATIONS:
                     break
@@ -629,7 +631,6 @@ class Planner:
         trajectory = _compose(path, profile, times)
         s_done = trajectory.s_m
         violations = _violations(trajectory, path, sb, caps(s_done, s_done, 0.0)[1], cfg, ego)
-        overrun = _actor_overrun_m(s_done, sb, np.minimum(fences, path_end))
         return PlanResult(
             status=stage.status,
             trajectory=trajectory,
@@ -646,7 +647,7 @@ class Planner:
             time_s=float(scene.timestamps_s[t]),
             decision_memory=memory,
             static_ids=frozenset(a.actor_id for a in statics),
-            actor_overrun_m=overrun,
+            actor_overrun_m=_actor_overrun_m(s_done, sb, fences_upper),
         )
 
     # --- lateral --------------------------------------------------------------------------
