@@ -631,15 +631,21 @@ def compare_markdown(result: Mapping[str, Any]) -> str:
 
     Rows predictors; the baseline's cells ``value [95 % interval]``, the others'
     ``value (d difference [interval])``, each followed by its event count where it is a
-    count; then the QP's CPU and wall time p50 / p99 pooled over the cycles, and the
-    cycles with the share that returned a trajectory.
+    count; then the QP's CPU and wall time p50 / p99 pooled over the cycles, the cycles
+    with the share that returned a trajectory, and the mean CPU time of an episode
+    (simulation, prediction and planning: what a run costs).
     """
     metrics, totals = result["metrics"], result.get("totals", {})
     if not metrics:
         return "no runs to compare"
     names = list(next(iter(metrics.values()))["values"])
     headers = ["predictor", *(h for h, _, _ in MARKDOWN_COLUMNS)]
-    headers += ["QP CPU p50 / p99", "QP wall p50 / p99", "cycles (with a trajectory)"]
+    headers += [
+        "QP CPU p50 / p99",
+        "QP wall p50 / p99",
+        "cycles (with a trajectory)",
+        "CPU / episode",
+    ]
     lines = [
         f"{len(result['episodes'])} paired episodes, baseline "
         f"{predictor_label(result['baseline'])}: value [95 % bootstrap interval], "
@@ -665,6 +671,8 @@ def compare_markdown(result: Mapping[str, Any]) -> str:
         share = total.get("trajectory_share")
         cycles = total.get("plan_cycles")
         cells.append("" if share is None else f"{cycles:,} ({100 * share:.2f} %)")
+        cpu = total.get("episode_cpu_s_mean")
+        cells.append("" if cpu is None else f"{cpu:.0f} s")
         lines.append("| " + " | ".join(cells) + " |")
     for episode_id, starts in result.get("unpaired", {}).items():
         ways = "; ".join(f"{predictor_label(n)}: {start}" for n, start in starts.items())

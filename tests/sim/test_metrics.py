@@ -92,6 +92,7 @@ def test_compare_markdown_carries_the_intervals_event_counts_and_solve_times():
     cv = [_episode(i, int(i == 0), 0.2, 190.0, ttc=1.0 if i < 3 else 3.0) for i in range(4)]
     for e in lon + cv:
         e["solve_cpu_s"] = [0.002, 0.004]
+        e["timings_s"] = {"total": 10.0, "cpu": 8.0 if e in lon else 12.0}
     cv[1]["cycles_with_trajectory"] = 99
     result = compare({"lon": lon, "cv": cv}, baseline="lon", num_resamples=100)
     assert result["totals"]["cv"]["near_misses_lanes"] == 3
@@ -105,7 +106,7 @@ def test_compare_markdown_carries_the_intervals_event_counts_and_solve_times():
     assert cells[0] == "CV" and cells[1].startswith("0.25 (d +0.25 [") and cells[1].endswith(" (1)")
     assert cells[3].startswith("3.75 (d +3.75 [") and cells[3].endswith(" (3)")  # lanes, /km
     assert cells[6] == "190.0 (d -10.0 [-10.0, -10.0]) m"
-    assert cells[-1] == "400 (99.75 %)"
+    assert cells[-2:] == ["400 (99.75 %)", "12 s"]
 
 
 def _started(e, sdv="7", wait=0.0, x=10.0, y=5.0, v=8.0):
