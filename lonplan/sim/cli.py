@@ -6,8 +6,10 @@ paired table of the runs' common episodes (``--markdown``: as a markdown table w
 event counts and the QP's time percentiles; ``--figure PNG``: and its figure,
 :mod:`lonplan.sim.compare_plot`); with ``--pool`` the folders may be of several traffics
 (networks, seeds), one run of each predictor per traffic, and each predictor's episodes are
-pooled over them, every episode still paired with its own traffic's. Registered into the
-main parser by :func:`register` (heavy imports happen when the command runs).
+pooled over them, every episode still paired with its own traffic's. ``lonplan simulate
+--diff OLD NEW`` lists the episodes whose outcome differs between two runs of one traffic
+(:mod:`lonplan.sim.rundiff`). Registered into the main parser by :func:`register` (heavy
+imports happen when the command runs).
 """
 
 from __future__ import annotations
@@ -22,10 +24,16 @@ from typing import Any
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from lonplan.errors import ConfigError
 
+    if args.compare and args.diff:
+        raise ConfigError("simulate takes --compare DIR ... or --diff OLD NEW, not both")
     if args.compare:
         return _compare(args)
+    if args.diff:
+        return _diff(args)
     if args.out is None or args.episodes is None:
-        raise ConfigError("simulate needs --out DIR and --episodes N (or --compare DIR ...)")
+        raise ConfigError(
+            "simulate needs --out DIR and --episodes N (or --compare DIR ..., --diff OLD NEW)"
+        )
     from lonplan.config import ReachLevels
     from lonplan.sim.episode import SimConfig
     from lonplan.sim.runner import METRICS_FILE, parse_shard, simulate
@@ -84,6 +92,15 @@ def _compare(args: argparse.Namespace) -> int:
 
         # On stderr: with --json, stdout holds the JSON alone.
         print(f"figure: {save_comparison_figure(result, args.figure)}", file=sys.stderr)
+    return 0
+
+
+def _diff(args: argparse.Namespace) -> int:
+    from lonplan.sim.rundiff import diff_runs, diff_table
+
+    old, new = _paired_runs(args.diff).values()
+    diff = diff_runs(old, new)
+    print(json.dumps(diff.to_json(), indent=1) if args.json else diff_table(diff))
     return 0
 
 
@@ -251,6 +268,13 @@ def register(sub: Any) -> None:
         "--pool",
         action="store_true",
         help="--compare: pool each predictor's runs of several traffics (networks)",
+    )
+    sim.add_argument(
+        "--diff",
+        nargs=2,
+        default=None,
+        metavar=("OLD", "NEW"),
+        help="the episodes whose outcome differs between two runs of the same traffic",
     )
     sim.add_argument("--json", action="store_true", help="print JSON instead of tables")
     sim.add_argument(

@@ -261,3 +261,50 @@ def test_comparison_figure_draws_every_predictor(tmp_path):
     assert len(plot_comparison(compare({"lon": runs["lon"]})).get_axes()) == len(axes)
     with pytest.raises(DataFormatError, match="no paired episode"):
         plot_comparison(compare({"lon": runs["lon"], "cv": []}, baseline="lon"))
+
+
+def test_diff_runs_names_the_episodes_whose_outcome_moved():
+    from lonplan.sim.rundiff import diff_runs, diff_table
+
+    old = [_episode(i, 0, 0.2, 100.0) for i in range(4)]
+    new = [dict(e) for e in old[1:]] + [_episode(9, 0, 0.2, 100.0)]
+    new[0]["progress_m"] = 100.04  # within the tolerance: the same
+    new[1]["progress_m"], new[1]["fallback_cycles"] = 120.0, 3
+    new[2]["near_miss_events"] = [{"actor_id": "5", "time_s": 2.0}]
+    new[2]["near_miss_lanes_events"] = [{"actor_id": "5", "time_s": 2.5}]
+    new[2]["sdv_id"] = "12"
+    diff = diff_runs(old, new)
+    assert diff.common == 3 and diff.only_old == ("e0",) and diff.only_new == ("e9",)
+    assert [c.episode_id for c in diff.changed] == ["e2", "e3"]
+    assert diff.changed[0].changes == (
+        ("progress_m", 100.0, 120.0),
+        ("fallback_cycles", 1.0, 3.0),
+    )
+    # a derived value (both models) and another SDV are differences too
+    assert [k for k, _, _ in diff.changed[1].changes] == ["sdv_id", "near_misses_both"]
+    text = diff_table(diff)
+    assert "e2  progress_m 100 -> 120; fallback_cycles 1 -> 3" in text
+    assert "2 of 3 common episodes differ" in text and "in the old run only: e0" in text
+    assert diff_runs(old, old).changed == ()
+
+
+def test_cli_diff(tmp_path, capsys):
+    import json
+
+    def run(name, progress, seed=7):
+        folder = tmp_path / name
+        (folder / "episodes").mkdir(parents=True)
+        settings = {"predictor": "lon", "seed": seed}
+        (folder / "run.json").write_text(json.dumps({"settings": settings}))
+        for i, p in enumerate(progress):
+            (folder / "episodes" / f"e{i}.json").write_text(json.dumps(_episode(i, 0, 0.2, p)))
+        return str(folder)
+
+    old, new = run("old", [100.0, 50.0]), run("new", [100.0, 80.0])
+    assert main(["simulate", "--diff", old, new]) == 0
+    assert "e1  progress_m 50 -> 80\n1 of 2 common episodes differ" in capsys.readouterr().out
+    assert main(["simulate", "--diff", old, new, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["changed"] == {"e1": {"progress_m": {"old": 50.0, "new": 80.0}}}
+    assert main(["simulate", "--diff", old, run("other", [100.0], seed=3)]) == 2  # not paired
+    assert main(["simulate", "--diff", old, new, "--compare", old]) == 2
