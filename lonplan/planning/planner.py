@@ -32,7 +32,7 @@ A cycle (:meth:`Planner.plan`):
    of the free profile's positions. Where the solution drives faster than the caps at its
    own positions, the QP is solved once more with the values read there. The reference also
    approaches the hard upper bounds and the following distance of likely actors
-   (:func:`_approach`), so that the cost does not fight the bounds.
+   (:func:`lonplan.planning.speed_profile.approach`), so that the cost does not fight the bounds.
    An ego at rest plans from where it is: hard upper bounds behind it (it came to rest
    inside a stop gap) move onto it, and where less than ``_HOLD_GAP_M`` is left within
    the next second, the plan is the hold itself, without a QP.
@@ -83,7 +83,7 @@ import numpy as np
 from lonplan.errors import ConfigError, MapError, SceneError
 from lonplan.geometry import FloatArray, arc_length, wrap_angle
 from lonplan.map.lane_map import LaneMap
-from lonplan.planning.config import PLAN_DEFAULT, PathQPConfig, PlanConfig, VehicleLimits
+from lonplan.planning.config import PLAN_DEFAULT, PathQPConfig, PlanConfig
 from lonplan.planning.fallback import comfortable_stop, shifted_profile, stop_distance
 from lonplan.planning.obstacles import (
     VEHICLE_KINDS,
@@ -104,6 +104,18 @@ from lonplan.planning.result import (
     SolveTimes,
 )
 from lonplan.planning.right_of_way import hold_at_stop_lines
+from lonplan.planning.speed_profile import (
+    S_TOL_M,
+    V_TOL_MPS,
+    Reach,
+    anticipate,
+    approach,
+    comfort_speed,
+    interval_min,
+    limits_reach,
+    speed_problems,
+    start_acceleration,
+)
 from lonplan.planning.st import (
     EgoPath,
     SpeedBounds,
@@ -120,15 +132,8 @@ if TYPE_CHECKING:
 MAX_ROUTE_OFFSET_M = 10.0
 """The SDV farther than this from its reference line is an error (a wrong route)."""
 _PATH_TOL_M = 1e-2
-_S_TOL_M = 5e-2
-_V_TOL_MPS = 5e-2
-# An ADMM iterate's standstill creeps backwards by a few cm/s: it is clipped to rest (a
-# stopping QP at the iteration cap rejected for -0.06 m/s cost two more capped solves).
-_STANDSTILL_TOL_MPS = 0.1
 _AT_REST_MPS = 0.1  # an ego this slow plans from rest (bounds behind it move onto it)
 _HOLD_GAP_M = 0.3  # less room than this within a second ahead of an ego at rest: hold
-_A_TOL_MPS2 = 5e-2
-_JERK_TOL_MPS3 = 0.5
 _CONVERGED_M = 0.02
 _MIN_SOLVE_ITERATIONS = 25  # OSQP checks termination every 25 iterations
 _PREVIOUS_SPEED_TOL_MPS = 1.0
@@ -531,9 +536,9 @@ class Planner:
         limit = ref.speed_limit_at(path.s_ref_m)
         v_ref_along = np.minimum(
             np.where(np.isnan(limit), cfg.speed.v_cruise_mps, limit),
-            _comfort_speed(path.arc_m, path.kappa, cfg.limits),
+            comfort_speed(path.arc_m, path.kappa, cfg.limits),
         )
-        v_ref_along = _anticipate(
+        v_ref_along = anticipate(
             np.minimum(v_ref_along, cfg.speed.v_cruise_mps), path.arc_m, cfg.speed.v_ref_decel_mps2
         )
         # The reference never asks for harder braking than v_ref_brake from the ego's speed
@@ -548,7 +553,7 @@ class Planner:
             cfg.limits.v_max_mps, np.sqrt(cfg.limits.a_lat_max_mps2 / kappa_abs)
         )
         v0 = max(ego.v_mps, 0.0)
-        a0 = _start_acceleration(v0, ego.a_mps2, cfg.limits)
+        a0 = start_acceleration(v0, ego.a_mps2, cfg.limits)
         # The free profile, which the yield / overtake decisions compare with, stops at the
         # fences. Against one that drove through a fence, a car joining the path near where
         # the ego stops was an overtake: the ego sped up to pass it, then braked the harder.
@@ -567,7 +572,7 @@ class Planner:
             ego_path, trajectories, times, half_w, skip,
             ego_length_m=ego.length_m, keep_speed=cfg.speed.keep_speed_bracket,
         )  # fmt: skip
-        reach = _reach(v0, a0, cfg, len(times))
+        reach = limits_reach(v0, a0, cfg, len(times))
         memory = self._decision_memory(scene, t)
         points = conflict_points(ego_path, footprints)
         recalled = _recalled(memory, points, cfg.speed.decision_match_m)
@@ -594,8 +599,8 @@ class Planner:
             # The lowest values between two position estimates (and ``window_m`` around them).
             lo = np.minimum(s_a, s_b) - window_m
             hi = np.maximum(s_a, s_b) + window_m
-            v_ref = _interval_min(path.arc_m, v_ref_along, lo, hi)
-            v_cap = np.maximum(_interval_min(path.arc_m, v_cap_along, lo, hi), brake_v + 0.1)
+            v_ref = interval_min(path.arc_m, v_ref_along, lo, hi)
+            v_cap = np.maximum(interval_min(path.arc_m, v_cap_along, lo, hi), brake_v + 0.1)
             return v_ref, v_cap
 
         profile = self._solve_speed(sb, v0, a0, s_free, caps, reach, path_end, stage)
@@ -897,7 +902,7 @@ class Planner:
         a0: float,
         s_guess: FloatArray,
         caps: Any,
-        reach: _Reach,
+        reach: Reach,
         path_end_m: float,
         stage: _Stage,
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
@@ -925,10 +930,10 @@ class Planner:
             if (sb.hard_upper_m[ahead] - reach.s_min_m[ahead] < _HOLD_GAP_M).any():
                 hold = (reach.s_min_m.copy(), np.zeros(n), np.zeros(n))
                 # At zero speed no cap binds: only the hard bounds and limits are checked.
-                if not _speed_problems(*hold, sb, np.full(n, np.inf), cfg):
+                if not speed_problems(*hold, sb, np.full(n, np.inf), cfg):
                     return hold
-        if (sb.hard_upper_m[1:] < reach.s_min_m[1:] - _S_TOL_M).any() or (
-            sb.hard_lower_m[1:] > reach.s_max_m[1:] + _S_TOL_M
+        if (sb.hard_upper_m[1:] < reach.s_min_m[1:] - S_TOL_M).any() or (
+            sb.hard_lower_m[1:] > reach.s_max_m[1:] + S_TOL_M
         ).any():
             stage.note("hard s-bounds out of reach within the limits")
             return None
@@ -947,7 +952,7 @@ class Planner:
         def reference(s_a: FloatArray, s_b: FloatArray) -> tuple[FloatArray, FloatArray]:
             v_ref, v_cap = caps(s_a, s_b)
             decel = cfg.speed.v_ref_decel_mps2
-            return _approach(v_ref, approach_upper, cfg.speed.dt_s, decel), v_cap
+            return approach(v_ref, approach_upper, cfg.speed.dt_s, decel), v_cap
 
         v_ref, v_cap = reference(s_guess, s_guess)
         for attempt in range(2):
@@ -963,7 +968,7 @@ class Planner:
                 stage.note(f"speed QP {res.status.value} after {res.iterations} iterations")
                 return None
             s, v, a = res.x[:n], res.x[n : 2 * n], res.x[2 * n : 3 * n]
-            problems = _speed_problems(s, v, a, sb, v_cap, cfg)
+            problems = speed_problems(s, v, a, sb, v_cap, cfg)
             if problems:
                 stage.note("speed QP solution rejected: " + problems[0])
                 return None
@@ -972,7 +977,7 @@ class Planner:
             # The caps were read at the guessed positions: where the solution drives faster
             # than the caps at its own positions, solve again with those.
             v_ref_here, v_cap_here = reference(s, s)
-            if (v <= v_cap_here + _V_TOL_MPS).all():
+            if (v <= v_cap_here + V_TOL_MPS).all():
                 break
             v_ref, v_cap = v_ref_here, v_cap_here
         if res.status is QPStatus.OPTIMAL_INACCURATE:
@@ -1014,7 +1019,7 @@ class Planner:
             return None
         v = v.copy()
         v[0] = v0
-        if _speed_problems(s, v, a, sb, v_cap, self.config):
+        if speed_problems(s, v, a, sb, v_cap, self.config):
             return None
         return s, v, a
 
@@ -1105,157 +1110,6 @@ def _path_plan(
     )
 
 
-def _comfort_speed(arc_m: FloatArray, kappa_1pm: FloatArray, limits: VehicleLimits) -> FloatArray:
-    """(n,) the speed along the path within the comfort limits.
-
-    Lateral acceleration (v^2 kappa), yaw rate (v kappa) and the yaw acceleration of
-    curvature changes (v^2 dkappa/ds; the a kappa part is small where these speeds bind).
-    """
-    kappa_abs = np.maximum(np.abs(kappa_1pm), 1e-6)
-    dkappa = np.gradient(kappa_1pm) / np.maximum(np.gradient(arc_m), 1e-3)
-    dkappa_abs = np.maximum(np.abs(dkappa), 1e-6)
-    return np.minimum.reduce(
-        [
-            np.sqrt(limits.a_lat_comfort_mps2 / kappa_abs),
-            limits.yaw_rate_comfort_radps / kappa_abs,
-            np.sqrt(limits.yaw_accel_comfort_radps2 / dkappa_abs),
-        ]
-    )
-
-
-def _interval_min(
-    arc_m: FloatArray, values: FloatArray, lo_m: FloatArray, hi_m: FloatArray
-) -> FloatArray:
-    """(T,) minimum of per-knot values (n,) over the knots in each [lo, hi] (interpolated ends)."""
-    out = np.minimum(np.interp(lo_m, arc_m, values), np.interp(hi_m, arc_m, values))
-    i0 = np.searchsorted(arc_m, lo_m, side="left")
-    i1 = np.searchsorted(arc_m, hi_m, side="right")
-    for k in np.flatnonzero(i1 > i0):
-        out[k] = min(out[k], float(values[i0[k] : i1[k]].min()))
-    return out
-
-
-def _anticipate(v_mps: FloatArray, arc_m: FloatArray, decel_mps2: float) -> FloatArray:
-    """Speeds (n,) lowered so that each lower speed ahead is reached at ``decel_mps2``."""
-    # v_i^2 = min over j >= i of (v_j^2 + 2 decel (arc_j - arc_i)): a reversed running min.
-    reach = v_mps**2 + 2.0 * decel_mps2 * arc_m
-    lowest = np.minimum.accumulate(reach[::-1])[::-1]
-    return np.sqrt(np.maximum(lowest - 2.0 * decel_mps2 * arc_m, 0.0))
-
-
-def _approach(
-    v_ref_mps: FloatArray, upper_m: FloatArray, dt_s: float, decel_mps2: float
-) -> FloatArray:
-    """The speed reference (T,) lowered to approach hard upper s-bounds (T,) at ``decel``.
-
-    A forward pass: at each step the reference is at most the bound's own speed plus
-    sqrt(2 decel gap), the gap measured from the reference's own position. A stop fence
-    is approached by a braking ramp, a lead car followed at its speed; the QP's cost then
-    does not fight its hard bounds (which also lets OSQP converge in far fewer iterations).
-    """
-    out = v_ref_mps.copy()
-    finite = np.isfinite(upper_m)
-    if not finite[1:].any():
-        return out
-    upper = np.where(finite, upper_m, np.inf)
-    bound_v = np.zeros(len(upper))
-    both = np.flatnonzero(finite[1:] & finite[:-1])
-    bound_v[both] = np.maximum((upper[both + 1] - upper[both]) / dt_s, 0.0)
-    s = 0.0
-    for k in range(len(out)):
-        if finite[k]:
-            out[k] = min(out[k], bound_v[k] + math.sqrt(2.0 * decel_mps2 * max(upper[k] - s, 0.0)))
-        s += out[k] * dt_s
-    return out
-
-
-def _start_acceleration(v0: float, a_measured: float, limits: VehicleLimits) -> float:
-    """The acceleration the speed profile starts from: the measured one, within the limits.
-
-    An ego braking hard at low speed cannot ease its braking within the jerk limit before
-    it stops (releasing a0 at jerk J costs a0^2 / (2 J) of speed): with v >= 0, every
-    profile from the measured a0 is infeasible. A car comes to rest there with a jolt;
-    the plan starts from the braking that a jerk-limited release ends at rest from
-    (with a 10 % margin for the 0.1 s steps).
-    """
-    a0 = float(np.clip(a_measured, limits.a_min_mps2, limits.a_max_mps2))
-    return max(a0, -0.9 * math.sqrt(2.0 * limits.jerk_max_mps3 * max(v0, 0.0)))
-
-
-@dataclass(frozen=True)
-class _Reach:
-    """(T,) what the limits allow: positions and speeds of the hardest braking, farthest s."""
-
-    s_min_m: FloatArray
-    v_min_mps: FloatArray
-    s_max_m: FloatArray
-
-
-def _reach(v0: float, a0: float, cfg: PlanConfig, n: int) -> _Reach:
-    """Hardest jerk-limited braking and strongest acceleration from (v0, a0)."""
-    lim = cfg.limits
-    dt = cfg.speed.dt_s
-    out = []
-    for a_end, jerk, v_bound in (
-        (lim.a_min_mps2, lim.jerk_min_mps3, 0.0),
-        (lim.a_max_mps2, lim.jerk_max_mps3, lim.v_max_mps),
-    ):
-        s, v = np.zeros(n), np.zeros(n)
-        v[0], a = v0, a0
-        for k in range(n - 1):
-            a_next = max(a + jerk * dt, a_end) if jerk < 0 else min(a + jerk * dt, a_end)
-            v_next = v[k] + (a + a_next) / 2 * dt
-            v[k + 1] = max(v_next, 0.0) if jerk < 0 else min(v_next, max(v_bound, v0))
-            s[k + 1] = s[k] + (v[k] + v[k + 1]) / 2 * dt
-            a = a_next
-        out.append((s, v))
-    return _Reach(out[0][0], out[0][1], out[1][0])
-
-
-def _speed_problems(
-    s: FloatArray, v: FloatArray, a: FloatArray, sb: SpeedBounds, v_cap: FloatArray, cfg: PlanConfig
-) -> list[str]:
-    """What a speed profile breaks (hard bounds from step 1, limits); empty when fine."""
-    lim = cfg.limits
-    out = []
-    if not (np.isfinite(s).all() and np.isfinite(v).all() and np.isfinite(a).all()):
-        return ["NaN or infinite values"]
-    k = np.arange(1, len(s))
-    over = s[k] - sb.hard_upper_m[k]
-    if (over > _S_TOL_M).any():
-        i = k[int(np.argmax(over))]
-        out.append(
-            f"passes a hard upper s-bound by {over.max():.2f} m at t = {i * cfg.speed.dt_s:.1f} s"
-        )
-    under = sb.hard_lower_m[k] - s[k]
-    if (under > _S_TOL_M).any():
-        i = k[int(np.argmax(under))]
-        out.append(
-            f"falls behind a hard lower s-bound by {under.max():.2f} m "
-            f"at t = {i * cfg.speed.dt_s:.1f} s"
-        )
-    h = cfg.speed.dt_s
-    dv = v[1:] - v[:-1] - h * (a[:-1] + a[1:]) / 2
-    ds = s[1:] - s[:-1] - h * v[:-1] - h * h * a[:-1] / 3 - h * h * a[1:] / 6
-    if np.abs(dv).max() > _V_TOL_MPS or np.abs(ds).max() > _S_TOL_M:
-        out.append(
-            f"inconsistent kinematics (residuals {np.abs(ds).max():.3f} m, "
-            f"{np.abs(dv).max():.3f} m/s)"
-        )
-    if (v < -_STANDSTILL_TOL_MPS).any():
-        out.append(f"negative speed {v.min():.2f} m/s")
-    if (v[1:] > v_cap[1:] + _V_TOL_MPS).any():
-        out.append(f"speed above its cap by {(v - v_cap)[1:].max():.2f} m/s")
-    if (a[1:] < lim.a_min_mps2 - _A_TOL_MPS2).any() or (a[1:] > lim.a_max_mps2 + _A_TOL_MPS2).any():
-        out.append(f"acceleration outside [{lim.a_min_mps2}, {lim.a_max_mps2}] m/s^2")
-    jerk = np.diff(a) / cfg.speed.dt_s
-    if (jerk < lim.jerk_min_mps3 - _JERK_TOL_MPS3).any() or (
-        jerk > lim.jerk_max_mps3 + _JERK_TOL_MPS3
-    ).any():
-        out.append(f"jerk outside [{lim.jerk_min_mps3}, {lim.jerk_max_mps3}] m/s^3")
-    return out
-
-
 def _compose(
     path: PathPlan, profile: tuple[FloatArray, FloatArray, FloatArray], times: FloatArray
 ) -> EgoTrajectory:
@@ -1285,7 +1139,7 @@ def _violations(
     cfg: PlanConfig,
     ego: EgoState,
 ) -> list[str]:
-    out = _speed_problems(traj.s_m, traj.v_mps, traj.a_mps2, sb, v_cap, cfg)
+    out = speed_problems(traj.s_m, traj.v_mps, traj.a_mps2, sb, v_cap, cfg)
     # Lateral bounds at the positions the ego actually reaches (knot 0 is the ego's own).
     reached = path.arc_m <= traj.s_m[-1] + ego.length_m / 2
     reached[0] = False
@@ -1306,7 +1160,7 @@ def _actor_overrun_m(s_m: FloatArray, sb: SpeedBounds, fences_upper_m: FloatArra
     """
     k = slice(1, None)
     upper, lower = sb.hard_upper_m[k], sb.hard_lower_m[k]
-    by_actor = upper < fences_upper_m[k] - _S_TOL_M
+    by_actor = upper < fences_upper_m[k] - S_TOL_M
     over = np.where(by_actor, s_m[k] - upper, 0.0)
     under = np.where(np.isfinite(lower), lower - s_m[k], 0.0)
     return float(max(0.0, over.max(initial=0.0), under.max(initial=0.0)))
@@ -1319,7 +1173,7 @@ def _fallback_order(result: PlanResult) -> tuple[bool, int, int]:
     predictions go) is worse than any that does not, whatever its status; then the lower
     status rank; then fewer violations.
     """
-    return (result.actor_overrun_m > _S_TOL_M, result.status.rank, len(result.violations))
+    return (result.actor_overrun_m > S_TOL_M, result.status.rank, len(result.violations))
 
 
 def _acceptable(result: PlanResult) -> bool:
@@ -1404,7 +1258,7 @@ def _signal_lines(
         return []
     front = s_ego + ego.length_m / 2
     v0 = max(ego.v_mps, 0.0)
-    a0 = _start_acceleration(v0, ego.a_mps2, cfg.limits)
+    a0 = start_acceleration(v0, ego.a_mps2, cfg.limits)
     decel = {
         Signal.RED: cfg.limits.emergency_decel_mps2,
         Signal.YELLOW: cfg.speed.signal_decel_mps2,

@@ -331,7 +331,7 @@ def test_path_solution_shifted_along_s_warm_starts_the_next_cycle():
 
 def test_hard_braking_near_rest_starts_from_a_releasable_deceleration():
     from lonplan.planning.config import PLAN_DEFAULT
-    from lonplan.planning.planner import _start_acceleration
+    from lonplan.planning.speed_profile import start_acceleration
 
     lim = PLAN_DEFAULT.limits
     # 2.3 m/s braking at 4.4 m/s^2: easing off at 4 m/s^3 would cost 2.4 m/s, more than is
@@ -347,14 +347,14 @@ def test_hard_braking_near_rest_starts_from_a_releasable_deceleration():
     qp = SpeedQP(N_SPEED, DT, HEADWAY, SOLVER_TIGHT)
     measured = qp.solve(random_speed(np.random.default_rng(1), a0_mps2=-4.4, **kw))
     assert not measured.status.ok
-    a0 = _start_acceleration(2.3, -4.4, lim)
+    a0 = start_acceleration(2.3, -4.4, lim)
     assert -4.4 < a0 < -3.5
     data = random_speed(np.random.default_rng(1), a0_mps2=a0, **kw)
     eased = qp.solve(data)
     assert eased.status is QPStatus.OPTIMAL
     assert_speed_feasible(data, eased.x)
     # far from rest, the measured acceleration is kept
-    assert _start_acceleration(10.0, -4.4, lim) == -4.4
+    assert start_acceleration(10.0, -4.4, lim) == -4.4
 
 
 def test_hard_bounds_just_out_of_reach_are_moved_onto_it():
