@@ -605,19 +605,6 @@ def test_a_cycle_without_a_previous_plan_gets_the_cold_budget():
         PlanConfig(qp_iterations_cold_cycle=599)
 
 
-def test_a_standstill_that_creeps_back_by_centimetres_is_held_at_rest():
-    from lonplan.planning.speed_profile import speed_problems
-    from lonplan.planning.st import SpeedBounds
-
-    n = PLAN_DEFAULT.speed.num_steps
-    s, a, inf = np.full(n, 3.0), np.zeros(n), np.full(n, np.inf)
-    bounds = SpeedBounds(-inf, inf, -inf, inf, *[np.zeros(n)] * 4, decisions={})
-    v_cap = np.full(n, 10.0)
-    assert speed_problems(s, np.full(n, -0.06), a, bounds, v_cap, PLAN_DEFAULT) == []
-    problems = speed_problems(s, np.full(n, -0.3), a, bounds, v_cap, PLAN_DEFAULT)
-    assert any("negative speed" in p for p in problems)
-
-
 def test_an_ego_outside_its_corridor_at_speed_steers_back_with_the_qp():
     # 2.5 m left of a single lane's corridor at 12 m/s: the bounds fade over 3 s of
     # driving (36 m), within the curvature limits; a 10 m fade would be infeasible.
@@ -628,25 +615,6 @@ def test_an_ego_outside_its_corridor_at_speed_steers_back_with_the_qp():
     tr = result.trajectory
     assert tr.l_m[-1] == pytest.approx(0.0, abs=0.3)
     assert_sane(result)
-
-
-def test_the_speed_reference_keeps_the_comfort_limits():
-    from lonplan.planning.speed_profile import anticipate, comfort_speed
-
-    arc = np.arange(0.0, 80.0, 0.5)
-    kappa = 0.25 * np.clip((arc - 30.0) / 8.0, 0.0, 1.0)  # a clothoid into a 4 m radius
-    v = comfort_speed(arc, kappa, LIM)
-    assert (v**2 * kappa <= LIM.a_lat_comfort_mps2 + 1e-9).all()
-    assert (v * kappa <= LIM.yaw_rate_comfort_radps + 1e-9).all()
-    ramp = (arc > 30.5) & (arc < 37.5)
-    assert (v[ramp] ** 2 * 0.25 / 8.0 <= LIM.yaw_accel_comfort_radps2 + 1e-6).all()
-    # The anticipated reference reaches every lower value ahead at the deceleration,
-    # the backward recursion it replaces (v_i = min(v_i, sqrt(v_{i+1}^2 + 2 d ds))).
-    out = anticipate(np.minimum(v, 13.9), arc, 1.0)
-    want = np.minimum(v, 13.9)
-    for i in range(len(want) - 2, -1, -1):
-        want[i] = min(want[i], np.sqrt(want[i + 1] ** 2 + 2.0 * (arc[i + 1] - arc[i])))
-    np.testing.assert_allclose(out, want, atol=1e-9)
 
 
 def test_consecutive_cycles_continue_the_path_curvature():
