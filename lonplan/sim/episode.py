@@ -67,7 +67,7 @@ from lonplan.sim.drivers import (
     braking_motion,
     make_driver,
 )
-from lonplan.sim.routes import LaneChain, edge_of, project_on_polyline
+from lonplan.sim.routes import LaneChain, RoutePositionCheck, edge_of, project_on_polyline
 from lonplan.sim.safety import (
     CollisionEvent,
     DrivableArea,
@@ -329,6 +329,9 @@ class EpisodeTrace:
         snapshots: the per-step snapshots (for figures).
         motions: (T,) the motion followed at each step (None under SUMO's control).
         ended: ``"duration"`` or ``"route_end"``.
+        route_overrides: planning cycles whose route lanes were built from the last
+            plausible route position instead of SUMO's (:class:`RoutePositionCheck`: SUMO
+            mapped the moved SDV onto a later pass of a looping route).
         sumo_collisions: collisions SUMO logged among all vehicles (SDV included).
         handover_wait_s: how long the handover waited after the history.
         handover_safe: whether the SDV was handed over at a safe place and moment (False:
@@ -365,6 +368,7 @@ class EpisodeTrace:
     lane_map: LaneMap = field(repr=False)
     handover_wait_s: float = 0.0
     handover_safe: bool = True
+    route_overrides: int = 0
 
 
 def run_episode(
@@ -633,8 +637,10 @@ def _drive(
     history.push(snap)
     t0 = snap.time_s
     length, width = float(snap.length_m[0]), float(snap.width_m[0])
-    whole = world.lane_chain(sdv_id, snap.lane_ids[0], int(snap.route_index[0]), float("inf"))
+    lane, route_index = snap.lane_ids[0], int(snap.route_index[0])
+    whole = world.lane_chain(sdv_id, lane, route_index, float("inf"))
     progress = RouteProgress(whole, snap.center_m[0])
+    position = RoutePositionCheck(whole, world.route_of(sdv_id), route_index - 1, lane, route_index)
     if driver.controls:
         world.take_control()
     driver.start(world)
@@ -670,6 +676,8 @@ def _drive(
         )
         if k % config.plan_every_steps == 0 and k < config.num_steps:
             lane, route_index = snap.lane_ids[0], int(snap.route_index[0])
+            if driver.controls:
+                lane, route_index = position.check(lane, route_index, progress.s_m)
             route = world.lane_chain(sdv_id, lane, route_index, config.route_lookahead_m)
             keep = None
             if _changes_lanes(route, lane):
@@ -761,6 +769,7 @@ def _drive(
         snapshots=tuple(snaps),
         motions=tuple(motions),
         ended=ended,
+        route_overrides=position.overrides,
         sumo_collisions=0,
         timings_s={},
         lane_map=world.lane_map,

@@ -28,6 +28,9 @@ Per episode (:func:`episode_metrics`, from an :class:`~lonplan.sim.episode.Episo
   map, plan);
 - ``handover_wait_s`` / ``handover_safe``: how long the handover waited for a safe place and
   moment, and whether it found one (:class:`~lonplan.sim.episode.SimConfig`);
+- ``route_overrides``: planning cycles whose route lanes did not take SUMO's route position
+  of the SDV (a later pass of a looping route, :class:`~lonplan.sim.routes.RoutePositionCheck`;
+  results written before it lack the key);
 - ``trace``: the SDV's executed states at 10 Hz (time, x, y, heading, speed, longitudinal
   acceleration, smallest TTC) and each cycle's status, for figures and checks.
 
@@ -98,6 +101,7 @@ EPISODE_KEYS: tuple[str, ...] = (
     "sumo_collisions",
     "handover_wait_s",
     "handover_safe",
+    "route_overrides",
     "timings_s",
     "trace",
 )
@@ -134,6 +138,7 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "near_misses_both",
     "near_misses_both_per_km",
     "unsafe_handovers",
+    "route_overrides",
     "progress_m_mean",
     "comfort_step_share",
     "comfortable_episode_share",
@@ -245,6 +250,7 @@ def episode_metrics(trace: EpisodeTrace, config: SimConfig) -> dict[str, Any]:
         "sumo_collisions": trace.sumo_collisions,
         "handover_wait_s": trace.handover_wait_s,
         "handover_safe": trace.handover_safe,
+        "route_overrides": trace.route_overrides,
         "timings_s": dict(trace.timings_s),
         "trace": {
             "time_s": np.round(trace.time_s, 2).tolist(),
@@ -303,6 +309,8 @@ def aggregate(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "near_misses_both": total("near_misses_both"),
         "near_misses_both_per_km": per_km("near_misses_both"),
         "unsafe_handovers": sum(not e["handover_safe"] for e in episodes),
+        # Results written before the check (same format 5) lack it: none was counted.
+        "route_overrides": sum(int(e.get("route_overrides", 0)) for e in episodes),
         "progress_m_mean": _r(float(np.mean([e["progress_m"] for e in episodes])), 3)
         if n
         else None,

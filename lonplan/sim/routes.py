@@ -395,6 +395,79 @@ class RouteLanes:
         return reach
 
 
+def chain_route_indices(
+    chain: LaneChain, route_edges: Sequence[str], first_index: int
+) -> npt.NDArray[np.int64]:
+    """(lanes,) each chain lane's index in the route, as SUMO's ``getRouteIndex`` counts.
+
+    A normal lane has its edge's index, found forward from the lane before's (so a route
+    that passes an edge twice is counted in order); an internal lane has the index of the
+    edge before it. ``first_index`` is the index the chain's first lane starts from (the
+    edge before the vehicle's, where the chain reaches back onto it).
+    """
+    out = np.zeros(len(chain.lane_ids), dtype=np.int64)
+    index = max(first_index, 0)
+    for j, lane_id in enumerate(chain.lane_ids):
+        if not lane_id.startswith(":"):
+            edge = edge_of(lane_id)
+            ahead = [i for i in range(index, len(route_edges)) if route_edges[i] == edge]
+            index = ahead[0] if ahead else index
+        out[j] = index
+    return out
+
+
+class RoutePositionCheck:
+    """SUMO's route position of a vehicle that lonplan moves, checked against its progress.
+
+    ``vehicle.moveToXY`` with ``keepRoute=1`` maps the vehicle onto the closest lane
+    anywhere ahead on its route (SUMO's ``moveToXYMap_matchingRoutePosition`` compares
+    distances only). Where the route comes back through a junction that the vehicle is
+    crossing, a lane of the later pass can be the closer one: SUMO's route index then jumps
+    past the loop, and route lanes built from it turn the vehicle round onto the later pass.
+    Here SUMO's (lane, route index) is taken where the index is within one edge of the
+    index of the route chain's lane at the vehicle's progress, else the last (lane, index)
+    so taken stands (SUMO maps the vehicle back once it has left the ambiguous spot).
+
+    Args:
+        chain: the whole route's lane chain (the one the progress is measured along).
+        route_edges: the route's edges.
+        first_index: the route index of ``chain``'s first lane (:func:`chain_route_indices`).
+        lane_id: the vehicle's lane at the start.
+        route_index: its route index there.
+    """
+
+    def __init__(
+        self,
+        chain: LaneChain,
+        route_edges: Sequence[str],
+        first_index: int,
+        lane_id: str,
+        route_index: int,
+    ) -> None:
+        self.chain = chain
+        self.indices = chain_route_indices(chain, route_edges, first_index)
+        self.last = (lane_id, route_index)
+        self.overrides = 0
+
+    def check(self, lane_id: str, route_index: int, progress_s_m: float) -> tuple[str, int]:
+        """The (lane, route index) to build the vehicle's route lanes from.
+
+        Args:
+            lane_id: SUMO's lane of the vehicle now.
+            route_index: SUMO's route index now.
+            progress_s_m: the vehicle's arc length along ``chain`` (searched near its last).
+        """
+        st = self.chain.stations_s_m
+        if len(st) >= 2:
+            station = min(int(np.searchsorted(st, progress_s_m)), len(st) - 1)
+            expected = int(self.indices[self.chain.station_lane_index[station]])
+            if abs(route_index - expected) > 1:
+                self.overrides += 1
+                return self.last
+        self.last = (lane_id, route_index)
+        return self.last
+
+
 def _nearest_furthest(lane_id: str, reach: dict[str, int]) -> str:
     """The lane to start on among those of ``reach`` (lane id -> reach).
 

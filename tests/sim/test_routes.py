@@ -4,6 +4,8 @@ import pytest
 from lonplan.map import Lane, LaneMap
 from lonplan.sim.routes import (
     RouteLanes,
+    RoutePositionCheck,
+    chain_route_indices,
     edge_of,
     lane_index_of,
     pass_through_lanes,
@@ -245,3 +247,45 @@ def test_a_node_that_joins_two_edges_is_open_road_and_a_junction_is_not():
     # Behind E2's start is junction J; ahead it ends at the turnaround.
     assert routes.open_road_m(route, 2, "E2_0", 3.0, 100.0) == pytest.approx((3.0, 77.0))
     assert routes.open_road_m(route, 2, ":J_0_0", 3.0, 100.0) == (0.0, 0.0)
+
+
+def _looping_route_map() -> LaneMap:
+    """Route A, B, C, A, D: after C it comes back onto A (every lane 50 m, junctions 10 m)."""
+    return LaneMap(
+        [
+            _lane("A_0", 0.0, 0.0, 50.0, (":J_0_0", ":J_2_0")),
+            _lane(":J_0_0", 0.0, 50.0, 60.0, ("B_0",), internal=True),
+            _lane("B_0", 0.0, 60.0, 110.0, (":K_0_0",)),
+            _lane(":K_0_0", 0.0, 110.0, 120.0, ("C_0",), internal=True),
+            _lane("C_0", 0.0, 120.0, 170.0, (":L_0_0",)),
+            _lane(":L_0_0", 0.0, 170.0, 180.0, ("A_0",), internal=True),
+            _lane(":J_2_0", 0.0, 50.0, 60.0, ("D_0",), internal=True),
+            _lane("D_0", 0.0, 60.0, 110.0, ()),
+        ],
+        map_id="loop",
+    )
+
+
+def test_chain_route_indices_count_a_looping_route_in_order():
+    route = ["A", "B", "C", "A", "D"]
+    chain = RouteLanes(_looping_route_map()).chain(route, 0, "A_0")
+    assert chain.lane_ids == (
+        "A_0", ":J_0_0", "B_0", ":K_0_0", "C_0", ":L_0_0", "A_0", ":J_2_0", "D_0"
+    )  # fmt: skip
+    # internal lanes count as the edge before; the second A is index 3, not 0
+    assert chain_route_indices(chain, route, 0).tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4]
+
+
+def test_a_route_position_on_a_later_pass_of_the_route_is_not_taken():
+    route = ["A", "B", "C", "A", "D"]
+    chain = RouteLanes(_looping_route_map()).chain(route, 0, "A_0")
+    check = RoutePositionCheck(chain, route, 0, "A_0", 0)
+    assert check.check("A_0", 0, 30.0) == ("A_0", 0)
+    # at 55 m the vehicle crosses junction J the first time: SUMO's moveToXY mapped it onto
+    # the later pass's turn (index 3): the last plausible position stands
+    assert check.check(":J_2_0", 3, 55.0) == ("A_0", 0) and check.overrides == 1
+    # one edge on (the front is on B while the center is still in the junction): taken
+    assert check.check("B_0", 1, 58.0) == ("B_0", 1)
+    assert check.check("B_0", 1, 80.0) == ("B_0", 1) and check.overrides == 1
+    # the second pass of A, where it is due, is taken
+    assert check.check("A_0", 3, 200.0) == ("A_0", 3)
