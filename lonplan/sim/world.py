@@ -10,7 +10,11 @@
   foes read it). Speed mode 0 and lane-change mode 0 keep SUMO from braking or steering it.
   Moving by position, not only by speed along the route, is what lets the planner's lateral
   path (lane changes, nudges) reach the simulation; it amounts to a perfect tracking
-  controller, as nuPlan's "perfect tracking" option.
+  controller, as nuPlan's "perfect tracking" option. SUMO maps onto the closest lane
+  anywhere ahead on the route, by distance alone: where a route comes back through the
+  junction that the SDV is crossing, it may map the SDV onto the later pass for a few
+  steps, so the episode builds the SDV's route lanes from its own check of the route
+  position (:class:`lonplan.sim.routes.RoutePositionCheck`), not from SUMO's alone.
 - :class:`HistoryBuffer` keeps the last few seconds of snapshots and turns them into a
   :class:`~lonplan.scene.Scene` at the current step (its last step).
 
