@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from lonplan.sim.metrics import episode_value
+from lonplan.sim.metrics import DERIVED, episode_value
 
 DIFF_TOLERANCES: dict[str, float] = {
     "progress_m": 0.05,
@@ -30,8 +30,10 @@ DIFF_TOLERANCES: dict[str, float] = {
     "fallback_cycles": 0.0,
     "cycles_with_trajectory": 0.0,
     "handover_wait_s": 1e-6,
+    "route_overrides": 0.0,
 }
-"""Episode value -> the largest difference that still counts as the same."""
+"""Episode value -> the largest difference that still counts as the same (a value that one
+of the two results lacks, written before it existed, is not compared)."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,8 @@ def diff_runs(
         if str(a.get("sdv_id")) != str(b.get("sdv_id")):
             changes.append(("sdv_id", a.get("sdv_id"), b.get("sdv_id")))
         for key, tolerance in tolerances.items():
+            if key not in DERIVED and (key not in a or key not in b):
+                continue
             x, y = episode_value(a, key), episode_value(b, key)
             if abs(x - y) > tolerance:
                 changes.append((key, x, y))

@@ -286,6 +286,12 @@ def test_diff_runs_names_the_episodes_whose_outcome_moved():
     assert "e2  progress_m 100 -> 120; fallback_cycles 1 -> 3" in text
     assert "2 of 3 common episodes differ" in text and "in the old run only: e0" in text
     assert diff_runs(old, old).changed == ()
+    # a value that the older results lack is left out, not an error
+    newer = [{**e, "route_overrides": 2} for e in old]
+    assert diff_runs(old, newer).changed == ()
+    assert diff_runs(newer, [{**e, "route_overrides": 0} for e in old]).changed[0].changes == (
+        ("route_overrides", 2.0, 0.0),
+    )
 
 
 def test_cli_diff(tmp_path, capsys):
