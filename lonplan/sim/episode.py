@@ -329,13 +329,13 @@ class EpisodeTrace:
         snapshots: the per-step snapshots (for figures).
         motions: (T,) the motion followed at each step (None under SUMO's control).
         ended: ``"duration"`` or ``"route_end"``.
-        route_overrides: planning cycles whose route lanes were built from the last
-            plausible route position instead of SUMO's (:class:`RoutePositionCheck`: SUMO
-            mapped the moved SDV onto a later pass of a looping route).
         sumo_collisions: collisions SUMO logged among all vehicles (SDV included).
         handover_wait_s: how long the handover waited after the history.
         handover_safe: whether the SDV was handed over at a safe place and moment (False:
             the wait ran out, see :class:`SimConfig`).
+        route_overrides: planning cycles whose route lanes were built from the last
+            plausible route position instead of SUMO's (:class:`RoutePositionCheck`: SUMO
+            mapped the moved SDV onto a later pass of a looping route).
         timings_s: wall time of the phases (build, warmup, loop, total) and the CPU
             seconds of the episode (``cpu``: this process and SUMO's tools, independent of
             how busy the machine is).

@@ -216,6 +216,22 @@ def test_the_oracle_fed_sdv_keeps_its_lane_rather_than_change_into_a_car(inputs_
     assert m["progress_m"] > 150.0  # it changes lanes behind the car, and drives on
 
 
+@pytest.mark.slow
+def test_the_sdv_does_not_turn_round_onto_a_later_pass_of_its_looping_route(inputs_cache):
+    # Random episode 58 of the README's comparison (seed 7): the SDV's route comes back
+    # through a junction that it crosses. Before 5e9e3af SUMO's moveToXY mapped the SDV
+    # onto the later pass there, and the route lanes built from that led it back the way
+    # it came: the heading turned by 2.4 rad within a step, 109.9 m of progress.
+    from lonplan.sim.episode import run_episode
+
+    config = SimConfig(network="random", predictor="cv", seed=7)
+    m = episode_metrics(run_episode(config, 58, inputs_cache=inputs_cache), config)
+    heading = np.asarray(m["trace"]["heading_rad"])
+    turn = np.abs((np.diff(heading) + np.pi) % (2.0 * np.pi) - np.pi)
+    assert m["route_overrides"] > 0 and turn.max() < 0.5
+    assert m["progress_m"] > 150.0
+
+
 def test_route_progress_arrives_at_the_route_end():
     from lonplan.sim.episode import RouteProgress
     from lonplan.sim.routes import LaneChain
