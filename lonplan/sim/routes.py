@@ -410,8 +410,9 @@ def chain_route_indices(
     for j, lane_id in enumerate(chain.lane_ids):
         if not lane_id.startswith(":"):
             edge = edge_of(lane_id)
-            ahead = [i for i in range(index, len(route_edges)) if route_edges[i] == edge]
-            index = ahead[0] if ahead else index
+            index = next(
+                (i for i in range(index, len(route_edges)) if route_edges[i] == edge), index
+            )
         out[j] = index
     return out
 
