@@ -640,7 +640,7 @@ def _drive(
     lane, route_index = snap.lane_ids[0], int(snap.route_index[0])
     whole = world.lane_chain(sdv_id, lane, route_index, float("inf"))
     progress = RouteProgress(whole, snap.center_m[0])
-    position = RoutePositionCheck(whole, world.route_of(sdv_id), route_index - 1, lane, route_index)
+    position = RoutePositionCheck(whole, world.route_of(sdv_id), lane, route_index)
     if driver.controls:
         world.take_control()
     driver.start(world)

@@ -396,18 +396,24 @@ class RouteLanes:
 
 
 def chain_route_indices(
-    chain: LaneChain, route_edges: Sequence[str], first_index: int
+    chain: LaneChain, route_edges: Sequence[str], route_index: int
 ) -> npt.NDArray[np.int64]:
     """(lanes,) each chain lane's index in the route, as SUMO's ``getRouteIndex`` counts.
 
-    A normal lane has its edge's index, found forward from the lane before's (so a route
-    that passes an edge twice is counted in order); an internal lane has the index of the
-    edge before it. ``first_index`` is the index the chain's first lane starts from (the
-    edge before the vehicle's, where the chain reaches back onto it).
+    ``route_index`` is that of the vehicle's edge when the chain was made (a normal lane's,
+    as at the closed loop's handover). From the chain's first lane on that edge, a normal
+    lane has its edge's index, found forward from the lane before's (so a route that passes
+    an edge twice is counted in order), and an internal lane the index of the edge before
+    it. The lanes before, the chain's reach behind the vehicle, have ``route_index - 1``:
+    where no junction lane behind comes from the route's edge before, the chain reaches
+    back through another approach, whose edge the route may pass later.
     """
-    out = np.zeros(len(chain.lane_ids), dtype=np.int64)
-    index = max(first_index, 0)
-    for j, lane_id in enumerate(chain.lane_ids):
+    edge_now = route_edges[route_index] if 0 <= route_index < len(route_edges) else None
+    first = next((j for j, lid in enumerate(chain.lane_ids) if edge_of(lid) == edge_now), 0)
+    out = np.full(len(chain.lane_ids), max(route_index - 1, 0), dtype=np.int64)
+    index = max(route_index, 0)
+    for j in range(first, len(chain.lane_ids)):
+        lane_id = chain.lane_ids[j]
         if not lane_id.startswith(":"):
             edge = edge_of(lane_id)
             index = next(
@@ -430,23 +436,18 @@ class RoutePositionCheck:
     so taken stands (SUMO maps the vehicle back once it has left the ambiguous spot).
 
     Args:
-        chain: the whole route's lane chain (the one the progress is measured along).
+        chain: the whole route's lane chain (the one the progress is measured along), made
+            from the vehicle's normal lane ``lane_id``.
         route_edges: the route's edges.
-        first_index: the route index of ``chain``'s first lane (:func:`chain_route_indices`).
         lane_id: the vehicle's lane at the start.
         route_index: its route index there.
     """
 
     def __init__(
-        self,
-        chain: LaneChain,
-        route_edges: Sequence[str],
-        first_index: int,
-        lane_id: str,
-        route_index: int,
+        self, chain: LaneChain, route_edges: Sequence[str], lane_id: str, route_index: int
     ) -> None:
         self.chain = chain
-        self.indices = chain_route_indices(chain, route_edges, first_index)
+        self.indices = chain_route_indices(chain, route_edges, route_index)
         self.last = (lane_id, route_index)
         self.overrides = 0
 

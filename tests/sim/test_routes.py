@@ -276,10 +276,28 @@ def test_chain_route_indices_count_a_looping_route_in_order():
     assert chain_route_indices(chain, route, 0).tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4]
 
 
+def test_chain_route_indices_of_a_reach_behind_through_another_approach():
+    # A route round a block, [W, B, C, A]: the vehicle is on B (index 1), and the chain
+    # reaches back through the junction lane from A, the route's last edge (grid episode
+    # 25: no junction lane onto the chain's first lane comes from W). The lanes behind
+    # count as the edge before, not as the route's A.
+    from lonplan.sim.routes import LaneChain
+
+    lanes = ("A_0", ":J_1_0", "B_0", ":K_0_0", "C_0", ":L_0_0", "A_0")
+    s = np.arange(len(lanes) + 1, dtype=np.float64) * 10.0
+    line = np.stack([s, np.zeros_like(s)], axis=1)
+    index = np.minimum(np.arange(len(s)), len(lanes) - 1).astype(np.int64)
+    chain = LaneChain(lanes, line, s, index)
+    route = ["W", "B", "C", "A"]
+    assert chain_route_indices(chain, route, 1).tolist() == [0, 0, 1, 1, 2, 2, 3]
+    check = RoutePositionCheck(chain, route, "B_0", 1)
+    assert check.check("B_0", 1, 25.0) == ("B_0", 1) and check.overrides == 0
+
+
 def test_a_route_position_on_a_later_pass_of_the_route_is_not_taken():
     route = ["A", "B", "C", "A", "D"]
     chain = RouteLanes(_looping_route_map()).chain(route, 0, "A_0")
-    check = RoutePositionCheck(chain, route, 0, "A_0", 0)
+    check = RoutePositionCheck(chain, route, "A_0", 0)
     assert check.check("A_0", 0, 30.0) == ("A_0", 0)
     # at 55 m the vehicle crosses junction J the first time: SUMO's moveToXY mapped it onto
     # the later pass's turn (index 3): the last plausible position stands
