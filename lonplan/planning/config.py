@@ -300,7 +300,13 @@ class SpeedQPConfig:
             overtakes.
         headway_s: time headway of the following distance (soft), on the lead actor's
             speed along the ego's path (:mod:`lonplan.planning.st`).
-        stop_gap_m: gap kept to a stop fence (a blocking static obstacle).
+        stop_gap_m: gap kept to a stop fence (a blocking static obstacle, a signal's
+            stop line, the route's end).
+        stop_gap_min_m: the gap shrinks down to this where a comfortable stop
+            (``limits.stop_decel_mps2``) no longer ends ``stop_gap_m`` short of the fence
+            (:func:`lonplan.planning.speed_profile.fence_gap`): an ego that crept into the
+            gap, or saw a red light late, stops gently a little nearer instead of braking
+            hard for the full gap.
         signal_decel_mps2: a red or yellow signal's stop line is a stop fence while a
             jerk-limited stop from the ego's speed and acceleration, braking at this or
             less, ends before it; nearer, it is too late to stop and the ego drives on (a
@@ -344,6 +350,7 @@ class SpeedQPConfig:
     min_gap_m: float = 2.0
     headway_s: float = 1.2
     stop_gap_m: float = 3.0
+    stop_gap_min_m: float = 1.0
     signal_decel_mps2: float = 3.0
     corridor_margin_m: float = 0.3
     relax_weight: float = 10.0
@@ -376,6 +383,7 @@ class SpeedQPConfig:
             min_gap_m=self.min_gap_m,
             headway_s=self.headway_s,
             stop_gap_m=self.stop_gap_m,
+            stop_gap_min_m=self.stop_gap_min_m,
             corridor_margin_m=self.corridor_margin_m,
             relax_weight=self.relax_weight,
             decision_memory_s=self.decision_memory_s,
@@ -383,6 +391,10 @@ class SpeedQPConfig:
         )
         _require(self.w_v + self.w_a > 0, f"{owner}: w_v + w_a must be > 0")
         _require(self.w_slack > 0, f"{owner}.w_slack must be > 0, got {self.w_slack}")
+        _require(
+            self.stop_gap_min_m <= self.stop_gap_m,
+            f"{owner}.stop_gap_min_m must be <= stop_gap_m, got {self.stop_gap_min_m}",
+        )
         _require(0 < self.p_hard <= 1, f"{owner}.p_hard must be in (0, 1], got {self.p_hard}")
         _require(
             0 <= self.p_ignore < self.p_hard,

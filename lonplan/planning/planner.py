@@ -111,6 +111,7 @@ from lonplan.planning.speed_profile import (
     anticipate,
     approach,
     comfort_speed,
+    fence_gap,
     interval_min,
     limits_reach,
     speed_problems,
@@ -525,7 +526,13 @@ class Planner:
             contact_arc, contact_id = contact
             fence_arcs.append(contact_arc + ego.length_m / 2)  # the ego's center stops short
             decisions[contact_id] = Decision.STOP
-        stop_line = min(fence_arcs, default=math.inf) - ego.length_m / 2 - cfg.speed.stop_gap_m
+        v0 = max(ego.v_mps, 0.0)
+        a0 = start_acceleration(v0, ego.a_mps2, cfg.limits)
+        fence_front = min(fence_arcs, default=math.inf) - ego.length_m / 2
+        # The gap shrinks where a comfortable stop cannot keep all of it; an ego at rest
+        # holds where it is (the speed QP's hold) rather than creeping up.
+        gap = fence_gap(fence_front, v0, a0, cfg) if v0 > _AT_REST_MPS else cfg.speed.stop_gap_m
+        stop_line = fence_front - gap
         fences = np.full(len(times), stop_line)
         path_end = float(path.arc_m[-1]) - 0.5
         # What no actor sets: the hard upper bound that relaxing keeps, and that an
@@ -552,8 +559,6 @@ class Planner:
         v_cap_along = np.minimum(
             cfg.limits.v_max_mps, np.sqrt(cfg.limits.a_lat_max_mps2 / kappa_abs)
         )
-        v0 = max(ego.v_mps, 0.0)
-        a0 = start_acceleration(v0, ego.a_mps2, cfg.limits)
         # The free profile, which the yield / overtake decisions compare with, stops at the
         # fences. Against one that drove through a fence, a car joining the path near where
         # the ego stops was an overtake: the ego sped up to pass it, then braked the harder.

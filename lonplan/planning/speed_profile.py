@@ -6,7 +6,8 @@ cycle's speed QP (DESIGN section 10): the comfortable speed along the path
 the stretch a step may cover (:func:`interval_min`); the reference approaching hard upper
 s-bounds (:func:`approach`); the acceleration a profile starts from
 (:func:`start_acceleration`); the hardest braking and strongest acceleration from the
-ego's state (:func:`limits_reach`); and what a profile breaks (:func:`speed_problems`).
+ego's state (:func:`limits_reach`); the gap kept to a stop fence (:func:`fence_gap`); and
+what a profile breaks (:func:`speed_problems`).
 
 Shapes: n path knots, T speed steps.
 """
@@ -20,6 +21,7 @@ import numpy as np
 
 from lonplan.geometry import FloatArray
 from lonplan.planning.config import PlanConfig, VehicleLimits
+from lonplan.planning.fallback import stop_distance
 from lonplan.planning.st import SpeedBounds
 
 S_TOL_M = 5e-2
@@ -33,6 +35,9 @@ A_TOL_MPS2 = 5e-2
 """Slack of the check on the acceleration limits."""
 JERK_TOL_MPS3 = 0.5
 """Slack of the check on the jerk limits (an iterate's jerk is a difference of two steps)."""
+FENCE_ROOM_M = 0.2
+"""Room left beyond the comfortable stop where the gap to a fence shrinks (the QP's steps
+are not the stop's continuous profile)."""
 
 
 def comfort_speed(arc_m: FloatArray, kappa_1pm: FloatArray, limits: VehicleLimits) -> FloatArray:
@@ -91,12 +96,37 @@ def approach(
     bound_v = np.zeros(len(upper))
     both = np.flatnonzero(finite[1:] & finite[:-1])
     bound_v[both] = np.maximum((upper[both + 1] - upper[both]) / dt_s, 0.0)
+    if finite[-1] and finite[-2]:  # the last step has no next one: the bound keeps its speed
+        bound_v[-1] = bound_v[-2]
     s = 0.0
     for k in range(len(out)):
         if finite[k]:
             out[k] = min(out[k], bound_v[k] + math.sqrt(2.0 * decel_mps2 * max(upper[k] - s, 0.0)))
         s += out[k] * dt_s
     return out
+
+
+def fence_gap(room_m: float, v0: float, a0: float, cfg: PlanConfig) -> float:
+    """The gap (m) the ego's front keeps to the nearest stop fence, ``room_m`` ahead of it.
+
+    ``stop_gap_m`` where the comfortable stop (``limits.stop_decel_mps2`` at the comfort
+    jerk) from (v0, a0) ends that gap and ``FENCE_ROOM_M`` short of the fence; else the gap
+    that this stop leaves, down to ``stop_gap_min_m`` (from there on the QP brakes harder,
+    and the fallback chain takes over where even the limits cannot stop). The full gap is
+    a margin, not a wall: an ego handed over 2.8 m behind a car that stands at a red light,
+    at 1.85 m/s, stops gently 1.9 m behind it instead of by an emergency stop.
+
+    Args:
+        room_m: the fence's distance from the ego's front bumper (inf: no fence).
+        v0: the ego's speed (>= 0).
+        a0: its acceleration (within the limits, :func:`start_acceleration`).
+        cfg: the planner's configuration.
+    """
+    full = cfg.speed.stop_gap_m
+    if not math.isfinite(room_m):
+        return full
+    left = room_m - stop_distance(v0, a0, cfg.limits.stop_decel_mps2, cfg.limits) - FENCE_ROOM_M
+    return min(full, max(cfg.speed.stop_gap_min_m, left))
 
 
 def start_acceleration(v0: float, a_measured: float, limits: VehicleLimits) -> float:

@@ -179,6 +179,28 @@ def test_an_ego_at_rest_past_its_stop_fence_holds():
     assert np.ptp(result.trajectory.s_m) < 1e-6
 
 
+def test_an_ego_creeping_inside_the_stop_gap_stops_gently_a_little_nearer():
+    # Handed over 2.84 m behind a car standing in its lane (at a red light), creeping up
+    # at 1.85 m/s and braking at 1.57 m/s^2 (random episode 0): the full 3 m gap is out
+    # of every reach. Before the gap shrank, every cycle was an emergency stop (6 m/s^2
+    # at 15 m/s^3) that still passed the fence; now it stops at 2 m/s^2, 1.9 m behind.
+    v0, a0, gap0 = 1.85, -1.57, 2.84
+    t = (np.arange(STEPS) - (STEPS - 1)) * 0.1
+    ego = moving("ego", EGO_X, 0.0, v0)
+    ego = dataclasses.replace(ego, velocity_mps=np.stack([v0 + a0 * t, np.zeros(STEPS)], axis=1))
+    parked = moving("parked", EGO_X + 4.5 + gap0, 0.0, 0.0)
+    sc = scene(single_lane(), ego, [parked])
+    result = Planner().plan(sc, route_lanes=("R",), cost_map=cost_map(sc))
+    assert result.status in ACCEPTABLE and result.ok, result.fallback_reason
+    assert result.decisions["parked"] is Decision.STOP
+    tr = result.trajectory
+    gap = EGO_X + gap0 - tr.xy_m[:, 0]  # bumper to bumper
+    assert PLAN_DEFAULT.speed.stop_gap_min_m <= gap.min() < PLAN_DEFAULT.speed.stop_gap_m
+    assert tr.v_mps[-1] < 0.05
+    assert tr.a_mps2.min() >= -LIM.stop_decel_mps2 - 0.1  # a comfortable stop
+    assert_sane(result)
+
+
 def test_queued_car_straddling_the_lane_is_followed_not_passed():
     queued = moving("queued", 80.0, 0.1, 0.0)  # on the lane's centre, the neighbour free
     _, _, result = run([queued])
@@ -254,10 +276,15 @@ def test_a_signal_is_a_stop_fence_while_the_ego_can_still_stop(ego_x, ego_v, ego
     )
     front = result.trajectory.xy_m[:, 0] + 2.25
     if stops:  # the front stops the stop gap before the line
-        assert front.max() <= 60.0 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
         if signal is Signal.YELLOW:  # and within comfort
+            assert front.max() <= 60.0 - PLAN_DEFAULT.speed.stop_gap_m + 0.05
             assert result.status in ACCEPTABLE and result.ok, result.fallback_reason
             assert result.trajectory.a_mps2.min() >= LIM.a_comfort_min_mps2
+        else:  # a red seen late: the gap shrinks rather than the ego braking for all of it
+            assert front.max() <= 60.0 - PLAN_DEFAULT.speed.stop_gap_min_m + 0.05
+            assert front.max() > 60.0 - PLAN_DEFAULT.speed.stop_gap_m + 0.5
+            assert result.status in ACCEPTABLE and result.ok, result.fallback_reason
+            assert result.trajectory.a_mps2.min() >= LIM.a_comfort_min_mps2 - 1e-3
     else:  # too late to stop: it drives on
         assert front.max() > 70.0
     assert_sane(result)

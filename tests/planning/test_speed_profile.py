@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from lonplan.planning import PLAN_DEFAULT
+from lonplan.planning.fallback import stop_distance
 from lonplan.planning.speed_profile import (
     anticipate,
     approach,
     comfort_speed,
+    fence_gap,
     interval_min,
     limits_reach,
     speed_problems,
@@ -68,8 +70,9 @@ def test_the_reference_follows_a_lead_car_at_its_speed():
     upper = 20.0 + 8.0 * np.arange(n) * DT  # a bound 20 m ahead moving at 8 m/s
     out = approach(np.full(n, 12.0), upper, DT, 1.0)
     assert (_drive(out) <= upper + 0.05).all()
-    # (the last step has no next one to read the bound's speed from: it counts as 0)
+    # the last step too (it has no next one: the bound keeps the speed it had)
     assert out[-2] == pytest.approx(8.0, abs=0.3)
+    assert out[-1] == pytest.approx(8.0, abs=0.3)
     unbounded = approach(np.full(n, 12.0), np.full(n, np.inf), DT, 1.0)
     np.testing.assert_array_equal(unbounded, 12.0)
 
@@ -100,3 +103,20 @@ def test_interval_min_reads_the_lowest_knot_between_interpolated_ends():
     # [0, 0.5]: the ends 5 and 4.5; [0.5, 2.5]: knot 2's 1; [2.5, 3]: the end at 2.5
     # reads 2.5; [3.5, 4]: the end at 3.5 reads 4.5
     np.testing.assert_allclose(interval_min(arc, values, lo, hi), [4.5, 1.0, 2.5, 4.5])
+
+
+def test_the_gap_to_a_fence_shrinks_to_what_a_comfortable_stop_leaves():
+    speed = PLAN_DEFAULT.speed
+    full, least = speed.stop_gap_m, speed.stop_gap_min_m
+    assert fence_gap(np.inf, 10.0, 0.0, PLAN_DEFAULT) == full
+    assert fence_gap(40.0, 10.0, 0.0, PLAN_DEFAULT) == full  # a 3 m/s^2 stop needs 20.4 m
+    # Handed over 2.84 m behind a car standing at a red light, creeping up at 1.85 m/s
+    # and braking at 1.57 m/s^2 (random episode 0): the full gap was out of every reach.
+    v0, a0, room = 1.85, -1.57, 2.84
+    comfortable = stop_distance(v0, a0, LIM.stop_decel_mps2, LIM)
+    assert room - comfortable < full
+    gap = fence_gap(room, v0, a0, PLAN_DEFAULT)
+    assert least < gap < full
+    assert room - gap == pytest.approx(comfortable + 0.2)  # the stop's end, a little room
+    # Where even the smallest gap leaves too little for a comfortable stop: the smallest.
+    assert fence_gap(5.0, 10.0, 0.0, PLAN_DEFAULT) == least
