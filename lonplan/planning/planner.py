@@ -23,9 +23,11 @@ A cycle (:meth:`Planner.plan`):
    blocking static actors, at the stop lines of red or yellow signals that the ego can still
    stop for (``stop_lanes``), and before the first knot where the ego's box on the path
    touches one (:func:`lonplan.planning.obstacles.first_contact`: the Frenet bounds do not
-   hold the box's swing where the path bends sharply); the speed QP: v_ref = min(cruise,
-   lane limit, sqrt(a_lat_comfort / |kappa|), yaw_rate_comfort / |kappa|,
-   sqrt(yaw_accel_comfort / |dkappa/ds|)), lowered ahead of lower values at
+   hold the box's swing where the path bends sharply), the ego's front ``stop_gap_m`` short
+   of the nearest, or less where a comfortable stop cannot keep all of it (down to
+   ``stop_gap_min_m``: :func:`lonplan.planning.speed_profile.fence_gap`); the speed QP:
+   v_ref = min(cruise, lane limit, sqrt(a_lat_comfort / |kappa|), yaw_rate_comfort /
+   |kappa|, sqrt(yaw_accel_comfort / |dkappa/ds|)), lowered ahead of lower values at
    ``v_ref_decel_mps2`` and never below braking at ``v_ref_brake_mps2`` from the ego's
    speed; braking past ``a_comfort_min`` is a penalized slack; hard cap sqrt(a_lat_max /
    |kappa|), never below what the hardest braking reaches; both the lowest values within 2 m
