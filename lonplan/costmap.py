@@ -90,7 +90,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from lonplan.config import REACH_LEVELS_DEFAULT, UKF_DEFAULT, ReachLevels
+from lonplan.config import REACH_LEVELS_DEFAULT, TIMING_DEFAULT, UKF_DEFAULT, ReachLevels
 from lonplan.errors import ConfigError, SceneError
 from lonplan.geometry import FloatArray, box_corners
 from lonplan.grid import (
@@ -432,8 +432,9 @@ def costmap(
     trajectories: dict[str, tuple[TimedTrajectory, ...]] = {}
     for actor_id in ids:
         geom = _geometry(
-            predictions[actor_id], edges, k_paths, mc_samples, _rng(seed, actor_id), reach_levels
-        )
+            predictions[actor_id], edges, k_paths, mc_samples, _rng(seed, actor_id), reach_levels,
+            scene.tracks[actor_id].kind,
+        )  # fmt: skip
         trajectories[actor_id] = geom.trajectories
         if geom.occupancy is None:  # a mixture: both layers from one pass on one window
             window = _window(spec, geom.lo_m, geom.hi_m)
@@ -476,17 +477,18 @@ def actor_layers(
     mc_samples: int = MC_SAMPLES,
     seed: int = 0,
     reach_levels: ReachLevels = REACH_LEVELS_DEFAULT,
+    kind: ActorKind | str = ActorKind.VEHICLE,
 ) -> ActorLayers:
     """One actor's layers on a whole grid, as :func:`costmap` computes them on its window.
 
     Same arguments as :func:`costmap` (``seed`` with the prediction's actor id seeds the Monte
     Carlo generator as there), so that ``1 - prod(1 - p)`` of these over the actors is the
-    cost map.
+    cost map; ``kind``: the actor's (a mixture's early profiles keep to its top speed).
     """
     edges = _time_edges(horizon_s, time_bin_s)
     _check_counts(k_paths, mc_samples)
     rng = _rng(seed, prediction.actor_id)
-    geom = _geometry(prediction, edges, k_paths, mc_samples, rng, reach_levels)
+    geom = _geometry(prediction, edges, k_paths, mc_samples, rng, reach_levels, kind)
     occ, by_time = _rasterize(geom, spec)
     return ActorLayers(occ, by_time, geom.trajectories)
 
@@ -618,11 +620,13 @@ def _geometry(
     mc_samples: int,
     rng: np.random.Generator,
     reach_levels: ReachLevels,
+    kind: ActorKind | str,
 ) -> _Geometry:
     if isinstance(prediction, PathOccupancy):
         return _path_geometry(prediction, edges, k_paths, reach_levels)
     if isinstance(prediction, TrajectoryMixture):
-        return _mixture_geometry(prediction, edges, mc_samples, rng)
+        top_speed = TIMING_DEFAULT.limits_for(kind).max_speed_mps
+        return _mixture_geometry(prediction, edges, mc_samples, rng, top_speed)
     raise ConfigError(
         f"a predictor returned {type(prediction).__name__}; expected PathOccupancy or "
         "TrajectoryMixture"
@@ -725,7 +729,11 @@ def _bin_poses(traj: TimedTrajectory, edges: FloatArray) -> tuple[FloatArray, Fl
 
 
 def _mixture_geometry(
-    mix: TrajectoryMixture, edges: FloatArray, mc_samples: int, rng: np.random.Generator
+    mix: TrajectoryMixture,
+    edges: FloatArray,
+    mc_samples: int,
+    rng: np.random.Generator,
+    max_speed_mps: float,
 ) -> _Geometry:
     horizon = float(edges[-1])
     weights = None
@@ -751,7 +759,7 @@ def _mixture_geometry(
         length_m=mix.length_m,
         width_m=mix.width_m,
         num_bins=len(edges) - 1,
-        trajectories=mode_trajectories(mix, horizon),
+        trajectories=mode_trajectories(mix, horizon, max_speed_mps),
         centers_m=centers,
         headings_rad=headings,
         bin_edges=_nearest(times, edges),
@@ -858,7 +866,9 @@ def _window(
 # --- trajectories from mixture modes ------------------------------------------------------------
 
 
-def mode_trajectories(mix: TrajectoryMixture, horizon_s: float) -> tuple[TimedTrajectory, ...]:
+def mode_trajectories(
+    mix: TrajectoryMixture, horizon_s: float, max_speed_mps: float = math.inf
+) -> tuple[TimedTrajectory, ...]:
     """One :class:`TimedTrajectory` per mode of a mixture, most probable first.
 
     The mode's mean at 0.1 s steps from 0 (the current pose) to the horizon, or to the
@@ -866,6 +876,10 @@ def mode_trajectories(mix: TrajectoryMixture, horizon_s: float) -> tuple[TimedTr
     while slower than 0.5 m/s); ``early`` / ``late``: the stations ``s +- sigma`` along the
     mean path (sigma: the mode's standard deviation along the direction of motion; past the
     path's end it is extended along its last heading, and the late station never decreases).
+    The early profile never moves faster than ``max_speed_mps`` (the kind's top speed,
+    :class:`lonplan.config.KinematicLimits`) or the mean, if that is faster: a UKF's sigma
+    grows by metres a second, and a pedestrian's early profile ran at 8 m/s (AV2 log
+    adcf7d18, where it held the planner at rest).
     """
     keep = mix.times_s <= horizon_s + _TIME_EPS_S
     times = np.concatenate([[0.0], mix.times_s[keep]])
@@ -886,13 +900,25 @@ def mode_trajectories(mix: TrajectoryMixture, horizon_s: float) -> tuple[TimedTr
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
         f = np.stack([np.cos(heading), np.sin(heading)], axis=1)
         sigma = np.sqrt(np.maximum(np.einsum("ti,tij,tj->t", f, c, f), 0.0))
-        s_early = np.maximum.accumulate(s + sigma)
+        s_early = _speed_capped(s, np.maximum.accumulate(s + sigma), t_s, max_speed_mps)
         s_late = np.maximum.accumulate(np.maximum(s - sigma, 0.0))
         nominal = _timed(mix, float(mix.mode_prob[m]), t_s, s, xy, heading)
         early = _timed(mix, float(mix.mode_prob[m]), t_s, s_early, *_along(s, xy, heading, s_early))
         late = _timed(mix, float(mix.mode_prob[m]), t_s, s_late, *_along(s, xy, heading, s_late))
         out.append(_with_profiles(nominal, early, late))
     return tuple(out)
+
+
+def _speed_capped(
+    s_m: FloatArray, s_early_m: FloatArray, t_s: FloatArray, max_speed_mps: float
+) -> FloatArray:
+    """(T,) early stations whose speed stays within max(max_speed, the mean's speed)."""
+    if len(t_s) < 2 or not math.isfinite(max_speed_mps):
+        return s_early_m
+    dt = np.diff(t_s)
+    steps = np.minimum(np.diff(s_early_m), np.maximum(max_speed_mps * dt, np.diff(s_m)))
+    capped = s_early_m[0] + np.concatenate([[0.0], np.cumsum(steps)])
+    return np.maximum(s_m, capped)
 
 
 def _motion_heading(xy: FloatArray, t_s: FloatArray, start_heading_rad: float) -> FloatArray:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import shapely
 
-from lonplan.config import UKF_DEFAULT, ReachLevels
+from lonplan.config import TIMING_DEFAULT, UKF_DEFAULT, ReachLevels
 from lonplan.costmap import (
     CostMap,
     actor_layers,
@@ -291,6 +291,30 @@ def test_mode_trajectories_bracket_the_mean_by_one_sigma():
     np.testing.assert_allclose(first.early.s_m[1:], 10.0 * t + sigma, atol=1e-9)
     np.testing.assert_allclose(first.late.s_m[1:], 10.0 * t - sigma, atol=1e-9)
     np.testing.assert_allclose(first.early.xy_m[-1], [94.5, 0.0], atol=1e-9)  # extended
+
+
+def test_an_early_profile_keeps_to_the_kinds_top_speed():
+    # A pedestrian walking at 1.6 m/s whose UKF sigma grows by 3 m a second: one sigma
+    # ahead, the early profile ran at 4.6 m/s (at 8 m/s on AV2 log adcf7d18, where it
+    # reached the waiting ego's path). At the pedestrian's top speed it walks at 3 m/s.
+    t = np.arange(1, 81) * 0.1
+    mean = np.stack([1.6 * t, 0 * t], 1)[None]
+    cov = np.zeros((1, 80, 2, 2))
+    cov[0, :, 0, 0] = (3.0 * t) ** 2
+    cov[0, :, 1, 1] = 0.01
+    mix = TrajectoryMixture("ped", 0, t, mean, cov, np.ones(1), np.zeros(2), 0.0, 0.6, 0.6)
+    top = TIMING_DEFAULT.limits_for(ActorKind.PEDESTRIAN).max_speed_mps
+    (free,) = mode_trajectories(mix, 8.0)
+    (capped,) = mode_trajectories(mix, 8.0, max_speed_mps=top)
+    assert free.early is not None and capped.early is not None
+    np.testing.assert_allclose(free.early.s_m[-1], 8.0 * (1.6 + 3.0), atol=1e-9)
+    np.testing.assert_allclose(capped.early.s_m[1:], top * t, atol=1e-9)
+    np.testing.assert_allclose(capped.s_m, free.s_m)  # the mean and the late profile stay
+    np.testing.assert_allclose(capped.late.s_m, free.late.s_m)
+    # a mean faster than the cap is not slowed: the early profile keeps its speed at least
+    (fast,) = mode_trajectories(mix, 8.0, max_speed_mps=1.0)
+    assert fast.early is not None
+    np.testing.assert_allclose(fast.early.s_m, fast.s_m, atol=1e-9)
 
 
 # --- errors ------------------------------------------------------------------------------------

@@ -36,8 +36,10 @@ Decision rule (no DP; decided once per footprint, before the QP):
   actor: a remembered yield to one of a car's paths once turned its other two, one
   overtaken and one behind the ego's rear, into yields that no braking met.
 - IGNORE: otherwise, a footprint that first appears behind the free profile's rear is
-  a follower that would catch up from behind: it is its to yield. Also trajectories with
-  probability below ``p_ignore``.
+  a follower that would catch up from behind: it is its to yield. So is one whose rear
+  first appears behind the rear of the hardest braking profile, even where its front
+  reaches past it (a yield to it only clamped the ego to where it is, and held it there).
+  Also trajectories with probability below ``p_ignore``.
 - An OVERTAKE, hard or soft, that conflicts with the hard upper bounds (a yield, a fence,
   the path's end) or lies beyond the strongest acceleration becomes a YIELD (hard or
   soft as the OVERTAKE was), unless its footprint first appears behind the rear of the
@@ -556,6 +558,11 @@ def _decide(
     if ahead and not force_yield:
         return Decision.OVERTAKE, m
     first = int(np.argmax(m))
+    # From behind: where it first meets the path, its rear is behind the rear of even the
+    # hardest braking. The ego cannot stay behind it (a yield clamped to where the ego
+    # is only held it at rest: AV2 log adcf7d18, a car closing up from 12 m behind).
+    if fp.s_lo_m[first] < s_nearest_m[first] - half:
+        return Decision.IGNORE, m
     # A follower catching up from behind: behind the free profile's rear where the ego
     # would not pass first; behind even the hardest braking's where the ego was to pass
     # first but cannot (its bound conflicts), since a yield to it would mean going back.

@@ -244,3 +244,33 @@ def test_the_decisions_hold_where_a_yield_holds_the_ego_back():
     # a car joining behind where the held-back ego waits stays a follower
     behind = _merging("behind", 0.28, 6.0)
     assert _bounds([standing, behind]).decisions[("behind", 0)] is Decision.IGNORE
+
+
+def test_a_car_closing_up_from_behind_a_waiting_ego_is_not_yielded_to():
+    # The ego waits 1.7 m behind where a car stands ahead of it (a hard yield). A car
+    # closes up from behind at 4 m/s: its footprint first meets the path at 1.9 s, its
+    # rear 7.9 m behind the ego's centre and its front just inside the ego's rear. Its
+    # overtake conflicts with the yield ahead, and as a forced yield it clamped the ego
+    # to where it is for the whole horizon (AV2 log adcf7d18: the ego never started off
+    # behind a lead car creeping at 0.8 m/s). Its rear is behind the ego's: it is its to
+    # yield.
+    config = SpeedQPConfig()
+    at_rest = np.zeros(81)
+    standing = _footprint("standing", 0.9, range(1, 81), 6.0, 10.6)
+    present = _T >= 1.9 - 1e-9
+    lo = np.where(present, -7.9 + 4.0 * (_T - 1.9), np.nan)
+    closing = STFootprint("closing", 0, 0.9, present, lo, lo + 5.7)
+    sb = speed_bounds(
+        [standing, closing], at_rest, EGO_LENGTH, np.full(81, np.inf), 200.0, config,
+        _T**2, at_rest,
+    )  # fmt: skip
+    assert sb.decisions[("standing", 0)] is Decision.YIELD
+    assert sb.decisions[("closing", 0)] is Decision.IGNORE
+    np.testing.assert_allclose(sb.hard_upper_m[1:], 6.0 - EGO_LENGTH / 2 - config.min_gap_m)
+    # a car that first meets the path ahead of the ego's rear is still yielded to
+    ahead = STFootprint("ahead", 0, 0.9, present, lo + 8.0, lo + 13.7)
+    sb = speed_bounds(
+        [standing, ahead], at_rest, EGO_LENGTH, np.full(81, np.inf), 200.0, config,
+        _T**2, at_rest,
+    )  # fmt: skip
+    assert sb.decisions[("ahead", 0)] is Decision.YIELD
