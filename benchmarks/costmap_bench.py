@@ -120,8 +120,9 @@ def ref_costmap_layers(
     for actor_id, prediction in predictor.predictions.items():
         start = time.perf_counter()
         geom = _geometry(
-            prediction, edges, K_PATHS, mc_samples, _rng(0, actor_id), REACH_LEVELS_DEFAULT
-        )
+            prediction, edges, K_PATHS, mc_samples, _rng(0, actor_id), REACH_LEVELS_DEFAULT,
+            scene.tracks[actor_id].kind,
+        )  # fmt: skip
         occ = np.zeros(h * w)
         by_time = np.zeros((b, h * w))
         if isinstance(prediction, PathOccupancy):
