@@ -1256,10 +1256,11 @@ def _signal_lines(
 
     ``s_ego``: the ego's center on ``ref``. A line is driven through where the ego's front
     has passed it, or where a jerk-limited stop from the ego's speed and acceleration no
-    longer ends ``stop_gap_m`` before it: braking at up to ``signal_decel_mps2`` at a
-    yellow, at up to the emergency deceleration at a red. (Judged by the speed alone, an
-    ego accelerating into a yellow would brake too late: the jerk limit takes a second to
-    turn the acceleration into braking.)
+    longer ends ``stop_gap_min_m`` before it (the smallest gap that a stop fence shrinks
+    to: :func:`~lonplan.planning.speed_profile.fence_gap`): braking at up to
+    ``signal_decel_mps2`` at a yellow, at up to the emergency deceleration at a red.
+    (Judged by the speed alone, an ego accelerating into a yellow would brake too late:
+    the jerk limit takes a second to turn the acceleration into braking.)
     """
     if not stop_lanes:
         return []
@@ -1276,7 +1277,10 @@ def _signal_lines(
         for lane_id, end_s in zip(ref.lane_ids, ref.lane_end_s_m, strict=True)
         if lane_id in stop_lanes
         and end_s >= front
-        and (v0 < 0.1 or needed[stop_lanes[lane_id]] <= float(end_s) - front - cfg.speed.stop_gap_m)
+        and (
+            v0 < 0.1
+            or needed[stop_lanes[lane_id]] <= float(end_s) - front - cfg.speed.stop_gap_min_m
+        )
     ]
 
 

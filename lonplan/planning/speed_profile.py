@@ -35,9 +35,6 @@ A_TOL_MPS2 = 5e-2
 """Slack of the check on the acceleration limits."""
 JERK_TOL_MPS3 = 0.5
 """Slack of the check on the jerk limits (an iterate's jerk is a difference of two steps)."""
-FENCE_ROOM_M = 0.2
-"""Room left beyond the comfortable stop where the gap to a fence shrinks (the QP's steps
-are not the stop's continuous profile)."""
 
 
 def comfort_speed(arc_m: FloatArray, kappa_1pm: FloatArray, limits: VehicleLimits) -> FloatArray:
@@ -110,11 +107,17 @@ def fence_gap(room_m: float, v0: float, a0: float, cfg: PlanConfig) -> float:
     """The gap (m) the ego's front keeps to the nearest stop fence, ``room_m`` ahead of it.
 
     ``stop_gap_m`` where the comfortable stop (``limits.stop_decel_mps2`` at the comfort
-    jerk) from (v0, a0) ends that gap and ``FENCE_ROOM_M`` short of the fence; else the gap
-    that this stop leaves, down to ``stop_gap_min_m`` (from there on the QP brakes harder,
-    and the fallback chain takes over where even the limits cannot stop). The full gap is
-    a margin, not a wall: an ego handed over 2.8 m behind a car that stands at a red light,
-    at 1.85 m/s, stops gently 1.9 m behind it instead of by an emergency stop.
+    jerk) from (v0, a0) ends that gap short of the fence; else the gap that this stop
+    leaves, down to ``stop_gap_min_m`` (from there on the QP brakes harder, and the
+    fallback chain takes over where even the limits cannot stop). The full gap is a
+    margin, not a wall: an ego handed over 2.8 m behind a car that stands at a red light,
+    at 1.85 m/s, stops gently 2.1 m behind it instead of by an emergency stop.
+
+    The fence then lies where that stop ends, with no room beyond it: at the comfort jerk
+    (the QP's jerk limit) the stop must start at once. Given room, an ego creeping up to a
+    red light took it each cycle, and the faster it crept the more room the next cycle's
+    stop left it (random episode 2, CV: from 0.2 to 3 m/s over 2 s, then too near the
+    line to stop for it).
 
     Args:
         room_m: the fence's distance from the ego's front bumper (inf: no fence).
@@ -125,7 +128,7 @@ def fence_gap(room_m: float, v0: float, a0: float, cfg: PlanConfig) -> float:
     full = cfg.speed.stop_gap_m
     if not math.isfinite(room_m):
         return full
-    left = room_m - stop_distance(v0, a0, cfg.limits.stop_decel_mps2, cfg.limits) - FENCE_ROOM_M
+    left = room_m - stop_distance(v0, a0, cfg.limits.stop_decel_mps2, cfg.limits)
     return min(full, max(cfg.speed.stop_gap_min_m, left))
 
 

@@ -294,6 +294,31 @@ def test_a_signal_is_a_stop_fence_while_the_ego_can_still_stop(ego_x, ego_v, ego
     assert free.trajectory.xy_m[-1, 0] + 2.25 > 70.0  # a lane off the route: no stop
 
 
+def test_an_ego_creeping_up_to_a_red_light_stops_instead_of_creeping_on():
+    # Random episode 2 (CV): 3.3 m before a red light's line at 0.5 m/s, braking gently.
+    # Each cycle moves the ego 0.2 s along its plan. When a shrunk stop gap left room
+    # beyond the comfortable stop, the ego took it, sped up from 0.2 to 3 m/s and came too
+    # near the line to stop for it (the line was dropped as too late): it ran the red.
+    x, v, a = 60.0 - 2.25 - 3.3, 0.5, -0.4
+    t = (np.arange(STEPS) - (STEPS - 1)) * 0.1
+    for _ in range(15):
+        ego = moving("ego", x, 0.0, v)
+        history = np.maximum(v + a * t, 0.0)
+        ego = dataclasses.replace(ego, velocity_mps=np.stack([history, np.zeros(STEPS)], axis=1))
+        sc = scene(signalled_road(), ego)
+        result = Planner().plan(
+            sc, route_lanes=("A", "B"), cost_map=cost_map(sc), stop_lanes={"A": Signal.RED}
+        )
+        assert result.status in ACCEPTABLE, result.fallback_reason
+        front = result.trajectory.xy_m[:, 0] + 2.25
+        assert front.max() <= 60.0 - PLAN_DEFAULT.speed.stop_gap_min_m + 0.05
+        tr = result.trajectory
+        x, v, a = float(tr.xy_m[2, 0]), float(tr.v_mps[2]), float(tr.a_mps2[2])
+        assert v <= 0.55  # it never speeds up
+    assert v < 0.05
+    assert x + 2.25 <= 60.0 - PLAN_DEFAULT.speed.stop_gap_m + 0.5
+
+
 def crossing(x: float, arrive_s: float, v: float = 10.0) -> Track:
     """A car heading north across the road, its center at y = 0 after ``arrive_s``."""
     return moving("cross", x, -v * arrive_s, v, heading=np.pi / 2)

@@ -117,6 +117,6 @@ def test_the_gap_to_a_fence_shrinks_to_what_a_comfortable_stop_leaves():
     assert room - comfortable < full
     gap = fence_gap(room, v0, a0, PLAN_DEFAULT)
     assert least < gap < full
-    assert room - gap == pytest.approx(comfortable + 0.2)  # the stop's end, a little room
+    assert room - gap == pytest.approx(comfortable)  # where the stop ends, no room beyond
     # Where even the smallest gap leaves too little for a comfortable stop: the smallest.
     assert fence_gap(5.0, 10.0, 0.0, PLAN_DEFAULT) == least
