@@ -183,7 +183,7 @@ def test_an_ego_creeping_inside_the_stop_gap_stops_gently_a_little_nearer():
     # Handed over 2.84 m behind a car standing in its lane (at a red light), creeping up
     # at 1.85 m/s and braking at 1.57 m/s^2 (random episode 0): the full 3 m gap is out
     # of every reach. Before the gap shrank, every cycle was an emergency stop (6 m/s^2
-    # at 15 m/s^3) that still passed the fence; now it stops at 2 m/s^2, 1.9 m behind.
+    # at 15 m/s^3) that still passed the fence; now it stops at 2.8 m/s^2, 2.1 m behind.
     v0, a0, gap0 = 1.85, -1.57, 2.84
     t = (np.arange(STEPS) - (STEPS - 1)) * 0.1
     ego = moving("ego", EGO_X, 0.0, v0)
