@@ -559,19 +559,19 @@ def _decide(
         return Decision.OVERTAKE, m
     first = int(np.argmax(m))
     # From behind: where it first meets the path, its rear is behind the rear of even the
-    # hardest braking. The ego cannot stay behind it (a yield clamped to where the ego
-    # is only held it at rest: AV2 log adcf7d18, a car closing up from 12 m behind).
+    # hardest braking, so a yield to it would mean going back (or, clamped to where the
+    # ego is, holding it there: AV2 log adcf7d18, a car closing up from 12 m behind).
+    # This also covers an overtake that conflicts, whose footprint lies behind that rear.
     if fp.s_lo_m[first] < s_nearest_m[first] - half:
         return Decision.IGNORE, m
-    # A follower catching up from behind: behind the free profile's rear where the ego
-    # would not pass first; behind even the hardest braking's where the ego was to pass
-    # first but cannot (its bound conflicts), since a yield to it would mean going back.
-    # A remembered YIELD holds one gap further back, as far as braking gets behind it.
-    rear = (s_free_m if not ahead else s_nearest_m)[first] - half
-    if kept is Decision.YIELD and not ahead:
-        rear = max(rear - gap, s_nearest_m[first] - half)
-    if fp.s_hi_m[first] < rear:
-        return Decision.IGNORE, m
+    # A follower catching up from behind the free profile's rear, where the ego would not
+    # pass first. A remembered YIELD holds one gap further back, as far as braking gets.
+    if not ahead:
+        rear = s_free_m[first] - half
+        if kept is Decision.YIELD:
+            rear = max(rear - gap, s_nearest_m[first] - half)
+        if fp.s_hi_m[first] < rear:
+            return Decision.IGNORE, m
     if not force_yield and s_farthest_m is not None:
         cannot_stay_behind = (s_nearest_m[m] > fp.s_lo_m[m] - half - gap).any()
         can_pass = (s_farthest_m[m] - _REACH_MARGIN_M - half - gap >= fp.s_hi_m[m]).all()
