@@ -136,6 +136,9 @@ MAX_ROUTE_OFFSET_M = 10.0
 """The SDV farther than this from its reference line is an error (a wrong route)."""
 _PATH_TOL_M = 1e-2
 _AT_REST_MPS = 0.1  # an ego this slow plans from rest (bounds behind it move onto it)
+# An ego whose centre lies farther than half a lane from its route's lane changes lanes
+# into it: the traffic there is not from behind (st.speed_bounds' ``cuts_in``).
+_CUT_IN_OFFSET_M = 1.6
 _HOLD_GAP_M = 0.3  # less room than this within a second ahead of an ego at rest: hold
 _CONVERGED_M = 0.02
 _MIN_SOLVE_ITERATIONS = 25  # OSQP checks termination every 25 iterations
@@ -593,6 +596,7 @@ class Planner:
             reach.s_max_m,
             reach.s_min_m,
             kept={key: memory[j].decision for key, j in recalled.items()},
+            cuts_in=abs(l0) > _CUT_IN_OFFSET_M,
         )
         memory = _remembered(memory, recalled, sb.decisions, points, float(scene.timestamps_s[t]))
         for (actor_id, _), decision in sb.decisions.items():

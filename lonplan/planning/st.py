@@ -38,7 +38,13 @@ Decision rule (no DP; decided once per footprint, before the QP):
 - IGNORE: otherwise, a footprint that first appears behind the free profile's rear is
   a follower that would catch up from behind: it is its to yield. So is one whose rear
   first appears behind the rear of the hardest braking profile, even where its front
-  reaches past it (a yield to it only clamped the ego to where it is, and held it there).
+  reaches past it (a yield to it only clamped the ego to where it is, and held it there),
+  unless the ego cuts into its lane (``cuts_in``: a lane change not yet begun, the ego's
+  centre still off its route's lane): then the ego's path meets a car alongside it in the
+  target lane at the car's corner, whose rear lies behind the ego's rear while its front
+  reaches past it, and the lane changer must wait for it (grid episode 68: the ego changed
+  lanes into a car 2 m behind its centre, which rear-ended it). A cut-in ignores only a
+  footprint whose front first appears behind the hardest braking's rear.
   Also trajectories with probability below ``p_ignore``.
 - An OVERTAKE, hard or soft, that conflicts with the hard upper bounds (a yield, a fence,
   the path's end) or lies beyond the strongest acceleration becomes a YIELD (hard or
@@ -535,14 +541,16 @@ def _decide(
     force_yield: bool,
     kept: Decision | None = None,
     s_farthest_m: FloatArray | None = None,
+    cuts_in: bool = False,
 ) -> tuple[Decision, np.ndarray]:
     """One footprint's decision and the steps (T,) it constrains (see the module docstring).
 
     ``s_nearest_m`` (T,): the nearest the ego can be (hardest braking), against which a
-    forced yield's footprint is tested for being behind. ``kept``: the footprint's
+    footprint is tested for coming from behind. ``kept``: the footprint's
     remembered YIELD or OVERTAKE, which sets the overtake test's margin.
     ``s_farthest_m`` (T,): the farthest the ego can be (strongest acceleration), if known,
     for the dilemma zone: a yield that no braking meets is an overtake where it reaches.
+    ``cuts_in``: the ego's path leaves its lane for the actors' (a lane change).
     """
     m = fp.present.copy()
     if fp.probability < config.p_ignore:
@@ -562,7 +570,10 @@ def _decide(
     # hardest braking, so a yield to it would mean going back (or, clamped to where the
     # ego is, holding it there: AV2 log adcf7d18, a car closing up from 12 m behind).
     # This also covers an overtake that conflicts, whose footprint lies behind that rear.
-    if fp.s_lo_m[first] < s_nearest_m[first] - half:
+    # A lane change meets a car alongside in the target lane at the car's corner, rear
+    # behind and front past the ego's rear: it is the ego's to wait for, unless even that
+    # front is behind.
+    if (fp.s_hi_m if cuts_in else fp.s_lo_m)[first] < s_nearest_m[first] - half:
         return Decision.IGNORE, m
     # A follower catching up from behind the free profile's rear, where the ego would not
     # pass first. A remembered YIELD holds one gap further back, as far as braking gets.
@@ -590,6 +601,7 @@ def speed_bounds(
     s_max_m: FloatArray | None = None,
     s_min_m: FloatArray | None = None,
     kept: Mapping[tuple[str, int], Decision] | None = None,
+    cuts_in: bool = False,
 ) -> SpeedBounds:
     """Decide every footprint and assemble the QP's s-bounds (see the module docstring).
 
@@ -612,6 +624,8 @@ def speed_bounds(
             (:meth:`SpeedBounds.soft_within_reach`).
         kept: (actor id, trajectory index) -> the footprint's remembered YIELD or
             OVERTAKE (the decisions' hysteresis).
+        cuts_in: the ego's path leaves its lane for another (a lane change): the actors
+            there are not followers while their front reaches past the ego's rear.
     """
     force: set[tuple[str, int]] = set()
     nearest = s_free_m if s_min_m is None else s_min_m
@@ -629,6 +643,7 @@ def speed_bounds(
                 force,
                 s_max_m,
                 kept or {},
+                cuts_in,
             )
             if not conflicts:
                 break
@@ -654,6 +669,7 @@ def _assemble(
     force_yield: set[tuple[str, int]],
     s_max_m: FloatArray | None,
     kept: Mapping[tuple[str, int], Decision],
+    cuts_in: bool = False,
 ) -> tuple[SpeedBounds, set[tuple[str, int]], FloatArray]:
     """The decisions against ``s_ref_m`` and their bounds.
 
@@ -677,7 +693,15 @@ def _assemble(
     for fp in footprints:
         key = (fp.actor_id, fp.index)
         decision, m = _decide(
-            fp, s_ref_m, s_nearest_m, half, config, key in force_yield, kept.get(key), s_max_m
+            fp,
+            s_ref_m,
+            s_nearest_m,
+            half,
+            config,
+            key in force_yield,
+            kept.get(key),
+            s_max_m,
+            cuts_in,
         )
         decisions[key] = decision
         hard = fp.probability >= config.p_hard

@@ -274,3 +274,31 @@ def test_a_car_closing_up_from_behind_a_waiting_ego_is_not_yielded_to():
         _T**2, at_rest,
     )  # fmt: skip
     assert sb.decisions[("ahead", 0)] is Decision.YIELD
+
+
+def test_a_lane_change_waits_for_a_car_alongside_whose_corner_it_meets_behind_its_rear():
+    # Grid episode 68: the ego at 12 m/s is to change lanes; a car at 10.8 m/s rides
+    # beside it in the target lane, its centre 2.8 m behind the ego's. The ego's path meets
+    # the car's front corner at 0.8 s, from 7.56 to 8.64 m, while the ego's rear is at
+    # 7.69 m: the car's rear is behind the ego's, its front past it. As a car from behind
+    # it was ignored, and the ego changed lanes into it and was rear-ended.
+    config = SpeedQPConfig()
+    half = EGO_LENGTH / 2
+    free = 12.0 * _T + 0.39  # the ego's rear at 0.8 s: 7.69 m
+    present = _T >= 0.8 - 1e-9
+    lo = np.where(present, 7.56 + 10.8 * (_T - 0.8), np.nan)
+    beside = STFootprint("beside", 0, 0.6, present, lo, lo + 1.08)
+    assert free[8] - half == pytest.approx(7.69)
+
+    def decision(fp: STFootprint, cuts_in: bool) -> Decision:
+        sb = speed_bounds(
+            [fp], free, EGO_LENGTH, np.full(81, np.inf), 200.0, config, free + _T**2, free,
+            cuts_in=cuts_in,
+        )  # fmt: skip
+        return sb.decisions[(fp.actor_id, 0)]
+
+    assert decision(beside, cuts_in=False) is Decision.IGNORE  # its own lane: from behind
+    assert decision(beside, cuts_in=True) is Decision.YIELD
+    # a car whose front too first meets the path behind the ego's rear is a follower
+    behind = STFootprint("behind", 0, 0.6, present, lo - 2.0, lo - 0.92)
+    assert decision(behind, cuts_in=True) is Decision.IGNORE
