@@ -727,6 +727,29 @@ def test_a_lane_change_into_a_car_on_the_target_lane_waits_on_the_own_lane(behin
     assert tr.xy_m[-1, 0] + ego.length_m / 2 <= 100.0  # short of R's end
 
 
+def test_a_lane_change_decides_the_target_lanes_traffic_as_a_cut_in(monkeypatch):
+    # The ego 3.6 m off lane L (a lane change not yet begun) cuts into L's traffic: the
+    # speed bounds are told so, and not on its own lane R (see st's from-behind rule).
+    import lonplan.planning.planner as planner_module
+
+    seen: list[bool] = []
+    original = planner_module.speed_bounds
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["cuts_in"])
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(planner_module, "speed_bounds", spy)
+    ego = moving("ego", EGO_X, 0.0, EGO_V)
+    car = moving("car", EGO_X - 2.8, 3.6, EGO_V - 1.2)
+    sc = scene(road(100.0), ego, [car])
+    movers = [timed(car)]
+    cm = cost_map(sc, {"car": movers}, movers)
+    Planner().plan(sc, route_lanes=("L",), cost_map=cm)
+    Planner().plan(sc, route_lanes=("R",), cost_map=cm)
+    assert seen == [True, False]
+
+
 def test_a_lane_change_into_a_slower_car_just_ahead_stops_at_the_own_lanes_end_instead():
     # Grid episode 68 (the oracle's run): the ego, at 16 m/s on lane R, which ends 30 m on,
     # must change to L, where a car drives at 10 m/s just ahead of it. Yielding to it needs
