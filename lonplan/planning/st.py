@@ -39,11 +39,11 @@ Decision rule (no DP; decided once per footprint, before the QP):
   a follower that would catch up from behind: it is its to yield. So is one whose rear
   first appears behind the rear of the hardest braking profile, even where its front
   reaches past it (a yield to it only clamped the ego to where it is, and held it there),
-  unless the ego cuts into its lane (``cuts_in``: a lane change not yet begun, the ego's
-  centre still off its route's lane): then the ego's path meets a car alongside it in the
-  target lane at the car's corner, whose rear lies behind the ego's rear while its front
-  reaches past it, and the lane changer must wait for it (grid episode 68: the ego changed
-  lanes into a car 2 m behind its centre, which rear-ended it). A cut-in ignores only a
+  unless the ego cuts into its lane (``cuts_in``: a lane change, the ego's centre still
+  off its route's lane): then the ego's path meets a car alongside it in the target lane
+  at the car's corner, whose rear lies behind the ego's rear while its front reaches past
+  it, and the lane changer must wait for it (grid episode 68: the ego changed lanes into
+  a car 2 to 3 m behind its centre, which rear-ended it). A cut-in ignores only a
   footprint whose front first appears behind the hardest braking's rear.
   Also trajectories with probability below ``p_ignore``.
 - An OVERTAKE, hard or soft, that conflicts with the hard upper bounds (a yield, a fence,
