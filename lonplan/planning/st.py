@@ -693,16 +693,9 @@ def _assemble(
     for fp in footprints:
         key = (fp.actor_id, fp.index)
         decision, m = _decide(
-            fp,
-            s_ref_m,
-            s_nearest_m,
-            half,
-            config,
-            key in force_yield,
-            kept.get(key),
-            s_max_m,
+            fp, s_ref_m, s_nearest_m, half, config, key in force_yield, kept.get(key), s_max_m,
             cuts_in,
-        )
+        )  # fmt: skip
         decisions[key] = decision
         hard = fp.probability >= config.p_hard
         weight = 1.0 if hard else fp.probability

@@ -728,7 +728,7 @@ def test_a_lane_change_into_a_car_on_the_target_lane_waits_on_the_own_lane(behin
 
 
 def test_a_lane_change_decides_the_target_lanes_traffic_as_a_cut_in(monkeypatch):
-    # The ego 3.6 m off lane L (a lane change not yet begun) cuts into L's traffic: the
+    # The ego 3.6 m off lane L (a lane change, its centre still on R) cuts into L's traffic: the
     # speed bounds are told so, and not on its own lane R (see st's from-behind rule).
     import lonplan.planning.planner as planner_module
 
